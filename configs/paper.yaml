@@ -1,0 +1,56 @@
+# The paper's settings ("Non-Prehensile Throwing: A Reinforcement Learning Perspective").
+# Units: m, kg, s, rad. Every field is documented in src/np_throw/config.py.
+env:
+  sim:
+    timestep: 0.002          # s; the coarsest step that passes scripts/timestep_study.py
+    policy_rate: 20.0        # Hz (64 steps = 3.2 s)
+    integrator: implicitfast
+    nthread: 0               # 0: all cores
+    slip_speed: 0.01         # m/s; mu_s below, mu_k above
+    cone: elliptic
+    impratio: 1.0
+    device: cpu
+  robot:
+    active_joints: [shoulder_lift, elbow, wrist_1]
+    stand_height: 0.88
+    stiffness: [21136.47, 18552.5, 17674.29]   # identified PD gains (authors' release)
+    damping: [3653.27, 962.81, 602.18]
+    torque_limit: [150.0, 150.0, 28.0]        # N m (UR5e)
+    armature: 0.1
+    qd_limit: 3.0            # rad/s
+    qdd_limit: 40.0          # rad/s^2
+    jerk_limit: 150.0        # rad/s^3 (training; 100 for the deployed policy)
+    home: [-0.7853981634, 1.5707963268, -0.7853981634]
+  tray:
+    size: [0.21, 0.20, 0.01]
+    mass: 0.4
+    offset: [0.105, 0.05]
+  object:                    # Table I
+    shape: box
+    width: [0.05, 0.20]      # full width (m)
+    height: [0.05, 0.25]     # full height (m)
+    mass: [0.1, 1.0]
+    mu_s: [0.2, 1.0]
+    mu_k: [0.2, 1.0]
+    estimate_noise: {mass: 0.0, width: 0.0, height: 0.0, mu_s: 0.0, mu_k: 0.0}
+  target:
+    r: [1.5, 3.5]
+    z: [0.0, 2.0]
+  init:                      # q1, q3 = -pi/4 +- U(-pi/4, pi/4); q2 = -(q1 + q3)
+    center: [-0.7853981634, -0.7853981634]
+    half_range: [0.7853981634, 0.7853981634]
+  reward:
+    live_thrown: 10.0
+    position_error: -1.0
+    velocity_to_target: 10.0
+    success: 100.0
+    joint_vel: -100.0
+    joint_acc: -0.1
+    jerk: -0.01
+    kernel_a: 4.0
+    scale_penalties_by_success: true
+  task:
+    horizon: 64
+    success_radius: 0.25
+    action_type: jerk
+    obs_history: 1

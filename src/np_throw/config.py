@@ -1,0 +1,327 @@
+"""Typed configuration: dataclasses loaded from YAML, with validation that names the field.
+
+Every value the environment uses lives here; ``configs/paper.yaml`` holds the paper's
+settings and is also what ``load_config(None)`` returns. Units are SI (m, kg, s, rad).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
+PLANAR_JOINTS = ("shoulder_lift", "elbow", "wrist_1")
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or out of range; the message names it."""
+
+
+def _range(lo: float, hi: float) -> list[float]:
+    return field(default_factory=lambda: [lo, hi])
+
+
+@dataclass
+class SimConfig:
+    """Physics and rates."""
+
+    timestep: float = 1.0 / 500.0  # s, physics step (chosen by scripts/timestep_study.py)
+    policy_rate: float = 20.0  # Hz; substeps = 1 / (policy_rate * timestep)
+    integrator: str = "implicitfast"  # MuJoCo integrator
+    nthread: int = 0  # threads for mujoco.batch (0: all cores)
+    slip_speed: float = 0.01  # m/s; tangential contact speed above which mu_k replaces mu_s
+    impratio: float = 1.0  # MuJoCo friction-to-normal impedance ratio
+    cone: str = "elliptic"  # friction cone: elliptic or pyramidal
+    device: str = "cpu"  # torch device for the env's tensors
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per policy step."""
+        return int(round(1.0 / (self.policy_rate * self.timestep)))
+
+
+@dataclass
+class RobotConfig:
+    """UR5e planar chain, actuators and command limits."""
+
+    active_joints: list[str] = field(default_factory=lambda: list(PLANAR_JOINTS))
+    stand_height: float = 0.88  # m, robot base on its stand
+    stand_size: list[float] = _range(0.2, 0.2)  # m, stand footprint x, y
+    base_height: float = 0.1625  # m, DH d1: shoulder axis above the base
+    upper_arm: float = 0.425  # m, |a2|
+    forearm: float = 0.3922  # m, |a3|
+    wrist_2_offset: float = 0.0997  # m, d5 (wrist_1 -> wrist_2, along the tray normal)
+    flange_offset: float = 0.0996  # m, d6 (wrist_2 -> flange, along the throw axis)
+    link_masses: list[float] = field(
+        default_factory=lambda: [3.761, 8.058, 2.846, 1.37, 1.3, 0.365]
+    )  # kg, UR order
+    link_radius: list[float] = field(
+        default_factory=lambda: [0.06, 0.054, 0.04, 0.04]
+    )  # m, collision capsule radius: base, upper arm, forearm, wrist
+    armature: float = 0.1  # kg m^2, reflected rotor inertia per joint
+    stiffness: list[float] = field(default_factory=lambda: [21136.47, 18552.5, 17674.29])
+    damping: list[float] = field(default_factory=lambda: [3653.27, 962.81, 602.18])
+    torque_limit: list[float] = field(default_factory=lambda: [150.0, 150.0, 28.0])  # N m
+    q_limit: list[float] = field(default_factory=lambda: [2 * math.pi] * 3)  # rad, |q|
+    qd_limit: float = 3.0  # rad/s
+    qdd_limit: float = 40.0  # rad/s^2
+    jerk_limit: float = 150.0  # rad/s^3; the action [-1, 1] is scaled by this
+    home: list[float] = field(default_factory=lambda: [-math.pi / 4, math.pi / 2, -math.pi / 4])
+
+
+@dataclass
+class TrayConfig:
+    """Flat tray at the flange."""
+
+    size: list[float] = field(default_factory=lambda: [0.21, 0.20, 0.01])  # m, x y thickness
+    mass: float = 0.4  # kg
+    offset: list[float] = field(default_factory=lambda: [0.105, 0.05])  # m, tray centre ahead
+    # of the flange along the throw axis, tray bottom above the flange axis
+    friction: float = 1.0  # tray's own coefficient; contacts use the object's (priority)
+
+
+@dataclass
+class ObjectConfig:
+    """Object primitive, Table I ranges and the estimate the policy observes."""
+
+    shape: str = "box"  # box | cylinder (upright; width is the diameter)
+    width: list[float] = _range(0.05, 0.20)  # m, full width in the throwing plane
+    height: list[float] = _range(0.05, 0.25)  # m, full height
+    mass: list[float] = _range(0.1, 1.0)  # kg
+    mu_s: list[float] = _range(0.2, 1.0)  # static friction
+    mu_k: list[float] = _range(0.2, 1.0)  # dynamic friction
+    depth: float | None = None  # m, box depth out of plane; None: equal to width
+    # Estimation noise: the observed value is true + U(-nu, nu) per field (absolute units).
+    estimate_noise: dict[str, float] = field(
+        default_factory=lambda: {"mass": 0.0, "width": 0.0, "height": 0.0, "mu_s": 0.0, "mu_k": 0.0}
+    )
+
+
+@dataclass
+class TargetConfig:
+    """Throwing target: horizontal distance r and elevation z in the world frame (floor z=0)."""
+
+    r: list[float] = _range(1.5, 3.5)  # m
+    z: list[float] = _range(0.0, 2.0)  # m
+
+
+@dataclass
+class InitConfig:
+    """Initial joints: q_i = centre + U(-half_range, half_range); wrist_1 levels the tray."""
+
+    center: list[float] = field(default_factory=lambda: [-math.pi / 4, -math.pi / 4])
+    half_range: list[float] = field(default_factory=lambda: [math.pi / 4, math.pi / 4])
+
+
+@dataclass
+class RewardConfig:
+    """Weights of the paper's seven reward terms (keys match the term functions)."""
+
+    live_thrown: float = 10.0
+    position_error: float = -1.0
+    velocity_to_target: float = 10.0
+    success: float = 100.0
+    joint_vel: float = -100.0
+    joint_acc: float = -0.1
+    jerk: float = -0.01
+    kernel_a: float = 4.0  # 1/m, success kernel K(r; a) = 1 / (e^{ar} + e^{-ar})
+    scale_penalties_by_success: bool = True  # penalties x batch mean of the success term
+
+
+@dataclass
+class TaskConfig:
+    """Episode, success and observation settings."""
+
+    horizon: int = 64  # policy steps (3.2 s at 20 Hz)
+    success_radius: float = 0.25  # m
+    action_type: str = "jerk"  # jerk | acceleration | velocity
+    obs_history: int = 1  # stacked (q, qd, qdd, last action) frames in the policy obs
+
+
+@dataclass
+class EnvConfig:
+    """Everything the throwing environment needs."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    tray: TrayConfig = field(default_factory=TrayConfig)
+    object: ObjectConfig = field(default_factory=ObjectConfig)
+    target: TargetConfig = field(default_factory=TargetConfig)
+    init: InitConfig = field(default_factory=InitConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+
+    def validate(self) -> EnvConfig:
+        """Raise ConfigError naming the first bad field; return self."""
+        validate_env_config(self)
+        return self
+
+
+def _check(cond: bool, name: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f"{name}: {msg}")
+
+
+def _check_range(
+    cfg: Any, section: str, name: str, lo: float | None = None, hi: float | None = None,
+    positive: bool = False,
+) -> None:
+    vals = getattr(cfg, name)
+    full = f"{section}.{name}"
+    _check(isinstance(vals, (list, tuple)) and len(vals) == 2, full, f"expected [low, high], got {vals!r}")
+    a, b = float(vals[0]), float(vals[1])
+    _check(math.isfinite(a) and math.isfinite(b), full, f"values must be finite, got {vals!r}")
+    _check(a <= b, full, f"low {a} > high {b}")
+    if positive:
+        _check(a > 0, full, f"must be > 0, got {a}")
+    if lo is not None:
+        _check(a >= lo, full, f"must be >= {lo}, got {a}")
+    if hi is not None:
+        _check(b <= hi, full, f"must be <= {hi}, got {b}")
+
+
+def validate_env_config(cfg: EnvConfig) -> None:
+    """Check ranges and consistency; the error names the field."""
+    s, r, t, o = cfg.sim, cfg.robot, cfg.tray, cfg.object
+    _check(s.timestep > 0, "sim.timestep", f"must be > 0, got {s.timestep}")
+    _check(10.0 <= s.policy_rate <= 40.0, "sim.policy_rate", f"must be in [10, 40] Hz, got {s.policy_rate}")
+    ratio = 1.0 / (s.policy_rate * s.timestep)
+    _check(
+        abs(ratio - round(ratio)) < 1e-6 and round(ratio) >= 1,
+        "sim.timestep",
+        f"policy period 1/{s.policy_rate} s must be a whole number of timesteps ({s.timestep} s)",
+    )
+    _check(s.integrator in ("euler", "implicit", "implicitfast", "rk4"), "sim.integrator",
+           f"unknown integrator {s.integrator!r}")
+    _check(s.cone in ("elliptic", "pyramidal"), "sim.cone", f"unknown cone {s.cone!r}")
+    _check(s.slip_speed > 0, "sim.slip_speed", f"must be > 0, got {s.slip_speed}")
+    _check(s.nthread >= 0, "sim.nthread", f"must be >= 0, got {s.nthread}")
+    joints = r.active_joints
+    _check(len(joints) >= 1 and len(set(joints)) == len(joints) and set(joints) <= set(PLANAR_JOINTS),
+           "robot.active_joints", f"must be distinct names from {PLANAR_JOINTS}, got {joints}")
+    for name in ("stiffness", "damping", "torque_limit", "q_limit", "home"):
+        _check(len(getattr(r, name)) == 3, f"robot.{name}", "needs one value per planar joint (3)")
+    for name in ("stiffness", "damping", "torque_limit", "q_limit"):
+        _check(all(v > 0 for v in getattr(r, name)), f"robot.{name}", "values must be > 0")
+    for name in ("qd_limit", "qdd_limit", "jerk_limit", "stand_height", "upper_arm", "forearm"):
+        _check(getattr(r, name) > 0, f"robot.{name}", f"must be > 0, got {getattr(r, name)}")
+    _check(r.armature >= 0, "robot.armature", "must be >= 0")
+    _check(len(t.size) == 3 and all(v > 0 for v in t.size), "tray.size", f"needs 3 positive values, got {t.size}")
+    _check(t.mass > 0, "tray.mass", f"must be > 0, got {t.mass}")
+    _check(o.shape in ("box", "cylinder"), "object.shape", f"must be box or cylinder, got {o.shape!r}")
+    _check_range(o, "object", "width", positive=True, hi=min(t.size[0], t.size[1]))
+    _check_range(o, "object", "height", positive=True)
+    _check_range(o, "object", "mass", positive=True)
+    _check_range(o, "object", "mu_s", lo=0.01, hi=2.0)
+    _check_range(o, "object", "mu_k", lo=0.01, hi=2.0)
+    _check(o.depth is None or 0 < o.depth <= t.size[1], "object.depth",
+           f"must be in (0, tray width {t.size[1]}], got {o.depth}")
+    unknown = set(o.estimate_noise) - {"mass", "width", "height", "mu_s", "mu_k"}
+    _check(not unknown, "object.estimate_noise", f"unknown fields {sorted(unknown)}")
+    _check(all(v >= 0 for v in o.estimate_noise.values()), "object.estimate_noise", "values must be >= 0")
+    _check_range(cfg.target, "target", "r", lo=0.0, hi=10.0)
+    _check_range(cfg.target, "target", "z", lo=0.0, hi=5.0)
+    i = cfg.init
+    _check(len(i.center) == 2 and len(i.half_range) == 2, "init", "center and half_range need 2 values (q1, q3)")
+    _check(all(v >= 0 for v in i.half_range), "init.half_range", "values must be >= 0")
+    k = cfg.task
+    _check(k.horizon >= 1, "task.horizon", f"must be >= 1, got {k.horizon}")
+    _check(k.success_radius > 0, "task.success_radius", "must be > 0")
+    _check(k.action_type in ("jerk", "acceleration", "velocity"), "task.action_type",
+           f"must be jerk, acceleration or velocity, got {k.action_type!r}")
+    _check(k.obs_history >= 1, "task.obs_history", f"must be >= 1, got {k.obs_history}")
+    _check(cfg.reward.kernel_a > 0, "reward.kernel_a", "must be > 0")
+
+
+# ---------------------------------------------------------------- loading
+
+
+def _resolve_type(tp: Any) -> Any:
+    """Strip Optional / union wrappers to the dataclass type, if any."""
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        return args[0] if len(args) == 1 else tp
+    return tp
+
+
+def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
+    """Build dataclass ``cls`` from a nested dict; unknown keys raise ConfigError."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix or 'config'}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ConfigError(f"{prefix or 'config'}: unknown keys {sorted(unknown)} (known: {sorted(names)})")
+    kwargs = {}
+    for key, value in data.items():
+        tp = _resolve_type(hints[key])
+        if dataclasses.is_dataclass(tp) and isinstance(tp, type):
+            kwargs[key] = from_dict(tp, value or {}, f"{prefix}{key}.")
+        else:
+            kwargs[key] = value
+    return cls(**kwargs)
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """Plain nested dict of a config dataclass (for saving beside a run)."""
+    return dataclasses.asdict(cfg)
+
+
+def parse_override(item: str) -> tuple[list[str], Any]:
+    """Split ``a.b.c=value`` into the key path and a YAML-parsed value."""
+    if "=" not in item:
+        raise ConfigError(f"override {item!r}: expected key=value")
+    key, raw = item.split("=", 1)
+    return key.strip().split("."), yaml.safe_load(raw)
+
+
+def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """Set ``key.path=value`` items into a nested dict (in place, returned)."""
+    for item in overrides:
+        path, value = parse_override(item)
+        node = data
+        for part in path[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"override {item!r}: {part} is not a section")
+        node[path[-1]] = value
+    return data
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """Load a YAML mapping; a clear error when the file is missing or malformed."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"config file not found: {p}")
+    with p.open() as fh:
+        data = yaml.safe_load(fh) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: top level must be a mapping")
+    return data
+
+
+def load_env_config(
+    cfg: EnvConfig | str | Path | dict[str, Any] | None = None, overrides: list[str] | None = None
+) -> EnvConfig:
+    """An EnvConfig from an object, a YAML path (its ``env:`` section or the whole file),
+    a dict, or None (``configs/paper.yaml``); overrides are ``key=value`` strings."""
+    if isinstance(cfg, EnvConfig):
+        if overrides:
+            data = apply_overrides(to_dict(cfg), overrides)
+            return from_dict(EnvConfig, data).validate()
+        return cfg.validate()
+    if cfg is None:
+        cfg = CONFIG_DIR / "paper.yaml"
+    data = cfg if isinstance(cfg, dict) else read_yaml(cfg)
+    data = dict(data.get("env", data))
+    data = apply_overrides(data, list(overrides or []))
+    return from_dict(EnvConfig, data).validate()

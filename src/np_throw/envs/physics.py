@@ -1,0 +1,178 @@
+"""Batched physics: ``mujoco.batch.Batch`` over the throwing model, with per-sim objects.
+
+Static and dynamic friction: MuJoCo has one coefficient per contact, so before every
+substep each simulation's object friction is set to ``mu_s`` while the object sticks to the
+tray (tangential contact speed below ``sim.slip_speed``) and to ``mu_k`` while it slides.
+Contacts take the object's coefficient (its geom has the higher priority).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from np_throw.config import EnvConfig
+from np_throw.envs.model import (
+    ModelIndex,
+    build_model,
+    object_aabb,
+    object_geom_size,
+    object_inertia,
+)
+
+OBJECT_FIELDS = ("mass", "width", "height", "mu_s", "mu_k")
+
+
+@dataclass
+class SubstepRecord:
+    """What each substep leaves for the task functions; arrays are [N, n_sub, ...]."""
+
+    obj_pos: np.ndarray  # world x, z, pitch of the object
+    obj_vel: np.ndarray  # world vx, vz, pitch rate
+    tray_contact: np.ndarray  # bool, object touches the tray
+    floor_contact: np.ndarray  # bool, object touches the floor
+    stand_contact: np.ndarray  # bool, object touches the stand
+    robot_env_contact: np.ndarray  # bool, arm or tray touches floor or stand
+    ee_speed: np.ndarray  # m/s, tray-site linear speed
+    slipping: np.ndarray  # bool, kinetic friction in use
+
+
+class BatchSim:
+    """N simulations of the throwing model stepped by ``mujoco.batch`` on all cores."""
+
+    def __init__(self, cfg: EnvConfig, num_envs: int):
+        self.cfg = cfg
+        self.num_envs = int(num_envs)
+        self.model = build_model(cfg)
+        self.idx = ModelIndex.of(self.model)
+        self.batch = mujoco.batch.Batch(self.model, self.num_envs, cfg.sim.nthread, persistent=True)
+        b = self.batch
+        self._geom_size = b.expand("geom_size")
+        self._geom_rbound = b.expand("geom_rbound")
+        self._geom_aabb = b.expand("geom_aabb")
+        self._geom_friction = b.expand("geom_friction")
+        self._body_mass = b.expand("body_mass")
+        self._body_inertia = b.expand("body_inertia")
+        self.qpos = b.bind("qpos")
+        self.qvel = b.bind("qvel")
+        self.ctrl = b.bind("ctrl")
+        self.kp = np.asarray(cfg.robot.stiffness, dtype=np.float64)
+        self.kd = np.asarray(cfg.robot.damping, dtype=np.float64)
+        n = self.num_envs
+        self.mu_s = np.full(n, float(np.mean(cfg.object.mu_s)))
+        self.mu_k = np.full(n, float(np.mean(cfg.object.mu_k)))
+        self.half_height = np.full(n, float(np.mean(cfg.object.height)) / 2)
+        self._slipping = np.zeros(n, dtype=bool)
+        self._warn0 = np.array(b.warning, copy=True)
+
+    # ------------------------------------------------------------ state access
+
+    def sensor(self, name: str) -> np.ndarray:
+        """Sensor ``name`` for all simulations, [N, dim] (a copy)."""
+        return np.array(self.batch.sensordata[:, self.idx.sensors[name]])
+
+    @property
+    def arm_q(self) -> np.ndarray:
+        """Measured planar joint positions [N, 3]."""
+        return self.qpos[:, self.idx.arm_qpos]
+
+    @property
+    def arm_qd(self) -> np.ndarray:
+        """Measured planar joint velocities [N, 3]."""
+        return self.qvel[:, self.idx.arm_dof]
+
+    @property
+    def obj_pos(self) -> np.ndarray:
+        """Object world x, z, pitch [N, 3]."""
+        return self.qpos[:, self.idx.obj_qpos]
+
+    @property
+    def obj_vel(self) -> np.ndarray:
+        """Object world vx, vz, pitch rate [N, 3]."""
+        return self.qvel[:, self.idx.obj_dof]
+
+    # ------------------------------------------------------------ reset
+
+    def set_objects(self, ids: np.ndarray, params: dict[str, np.ndarray]) -> None:
+        """Write the true object model (mass, width, height, mu_s, mu_k) of sims ``ids``."""
+        o = self.cfg.object
+        w, h, m = params["width"], params["height"], params["mass"]
+        d = w if o.depth is None else np.full_like(w, o.depth)
+        g, body = self.idx.obj_geom, self.idx.obj_body
+        self._geom_size[ids, g] = object_geom_size(o.shape, w, d, h)
+        aabb = object_aabb(o.shape, w, d, h)
+        self._geom_aabb[ids, g] = aabb
+        self._geom_rbound[ids, g] = np.linalg.norm(aabb[:, 3:], axis=-1)
+        self._body_mass[ids, body] = m
+        self._body_inertia[ids, body] = object_inertia(o.shape, m, w, d, h)
+        self.mu_s[ids] = params["mu_s"]
+        self.mu_k[ids] = params["mu_k"]
+        self.half_height[ids] = h / 2
+        self._geom_friction[ids, g, 0] = params["mu_s"]
+        self.batch.set_const(ids)
+
+    def reset(self, ids: np.ndarray, q0: np.ndarray) -> None:
+        """Put sims ``ids`` at joints ``q0`` [n, 3], at rest, the object centred on the tray."""
+        b = self.batch
+        b.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self.qpos[ids[:, None], self.idx.arm_qpos[None, :]] = q0
+        self.qpos[ids[:, None], self.idx.obj_qpos[None, :]] = 0.0
+        self.qpos[ids, self.idx.obj_qpos[1]] = -1.0  # out of the way while placing
+        b.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
+        tray = np.array(b.sensordata[ids][:, self.idx.sensors["tray_pos"]])
+        pitch = q0.sum(axis=1)
+        self.qpos[ids, self.idx.obj_qpos[0]] = tray[:, 0]
+        self.qpos[ids, self.idx.obj_qpos[1]] = tray[:, 2] + self.half_height[ids]
+        self.qpos[ids, self.idx.obj_qpos[2]] = pitch
+        self.qvel[ids] = 0.0
+        self.ctrl[ids] = self.kp * q0
+        self._slipping[ids] = False
+        self._geom_friction[ids, self.idx.obj_geom, 0] = self.mu_s[ids]
+        b.forward(ids, stage=mujoco.mjtStage.mjSTAGE_ACC)
+        self._warn0[ids] = b.warning[ids]
+
+    # ------------------------------------------------------------ step
+
+    def step(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> tuple[SubstepRecord, np.ndarray]:
+        """Track the substep commands [N, n_sub, 3] with the PD actuators.
+
+        Returns the per-substep record and a bool [N] of simulations that blew up (NaN state,
+        MuJoCo warnings or errors); their state is left for the caller to reset.
+        """
+        n, n_sub, _ = q_ref.shape
+        s = self.idx.sensors
+        g = self.idx.obj_geom
+        rec = {k: [] for k in SubstepRecord.__dataclass_fields__}
+        failed = np.zeros(n, dtype=bool)
+        slip_speed = self.cfg.sim.slip_speed
+        vel_stage = mujoco.mjtStage.mjSTAGE_VEL
+        for k in range(n_sub):
+            self.ctrl[:] = self.kp * q_ref[:, k] + self.kd * qd_ref[:, k]
+            self._geom_friction[:, g, 0] = np.where(self._slipping, self.mu_k, self.mu_s)
+            try:
+                self.batch.step(stage=vel_stage)
+            except mujoco.batch.SimulationError as err:
+                failed[err.ids] = True
+            sd = self.batch.sensordata
+            on_tray = sd[:, s["tray_contact"].start] > 0
+            rel_v = sd[:, s["object_rel_linvel"]]
+            self._slipping = on_tray & (np.abs(rel_v[:, 0]) > slip_speed)
+            rec["obj_pos"].append(np.array(self.obj_pos))
+            rec["obj_vel"].append(np.array(self.obj_vel))
+            rec["tray_contact"].append(on_tray)
+            rec["floor_contact"].append(sd[:, s["floor_contact"].start] > 0)
+            rec["stand_contact"].append(sd[:, s["stand_contact"].start] > 0)
+            rec["robot_env_contact"].append(
+                (sd[:, s["robot_floor_contact"].start] > 0) | (sd[:, s["robot_stand_contact"].start] > 0)
+            )
+            rec["ee_speed"].append(np.linalg.norm(sd[:, s["tray_linvel"]], axis=1))
+            rec["slipping"].append(self._slipping.copy())
+        warn = np.asarray(self.batch.warning)
+        failed |= (warn != self._warn0).reshape(n, -1).any(axis=1)
+        self._warn0 = np.array(warn, copy=True)
+        failed |= ~np.isfinite(self.qpos).all(axis=1) | ~np.isfinite(self.qvel).all(axis=1)
+        record = SubstepRecord(**{k: np.stack(v, axis=1) for k, v in rec.items()})
+        return record, failed

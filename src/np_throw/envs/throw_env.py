@@ -1,0 +1,291 @@
+"""ThrowEnv: the batched throwing simulation as a TorchRL ``EnvBase``.
+
+Per step (order of hooks):
+1. ``"command"`` [N, n_sub, 4, J] (q, qd, qdd, jerk per substep for the active joints, from
+   :class:`~np_throw.envs.transforms.JerkIntegrator`) is expanded to all planar joints;
+   inactive joints hold their initial angle.
+2. :class:`~np_throw.envs.physics.BatchSim` tracks it with the PD actuators for n_sub
+   physics steps, switching the object's friction between mu_s and mu_k on slip.
+3. Task functions update the episode outcome, the reward terms and the termination
+   (object on the floor; arm or tray on the stand or floor; numerical failure truncates).
+4. Observations: ``("policy", "object" | "target")`` (the observed estimate and the target;
+   the integrator adds q, qd, qdd and last action) and the privileged ``("critic", ...)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from np_throw.config import PLANAR_JOINTS, EnvConfig, load_env_config
+from np_throw.envs import sampling, task
+from np_throw.envs.physics import BatchSim
+from np_throw.envs.sampling import OBJECT_FIELDS
+from np_throw.envs.transforms import COMMAND_KEY
+
+CRITIC_KEYS = {
+    "joint_pos": 3, "joint_vel": 3, "ee_pose": 3, "ee_vel": 3, "object_pose_rel": 3,
+    "object_vel_rel": 3, "object_true": 5, "thrown": 1, "progress": 1,
+}
+OUTCOME_KEYS = {
+    "success": 1, "crossed": 1, "cross_x": 1, "error": 1, "min_dist": 1, "released": 1,
+    "release_time": 1, "release_vel": 2, "max_ee_speed": 1,
+}
+REWARD_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success", "joint_vel", "joint_acc", "jerk")
+
+
+class ThrowEnv(EnvBase):
+    """N planar UR5e throwing simulations (see the module docstring for one step).
+
+    Args:
+        cfg: an EnvConfig, a YAML path, a dict, or None for ``configs/paper.yaml``.
+        num_envs: batch size N.
+        seed: seed of the reset distribution.
+        device: torch device; default ``cfg.sim.device``.
+    """
+
+    def __init__(self, cfg: EnvConfig | str | dict | None = None, num_envs: int = 16, seed: int | None = 0,
+                 device: str | torch.device | None = None):
+        cfg = load_env_config(cfg)
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        device = torch.device(device or cfg.sim.device)
+        super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
+        self.cfg = cfg
+        self.num_envs = int(num_envs)
+        self.sim = BatchSim(cfg, self.num_envs)
+        self.active = [PLANAR_JOINTS.index(j) for j in cfg.robot.active_joints]
+        self.n_joints = len(self.active)
+        self.n_sub = cfg.sim.substeps
+        self.dt = cfg.sim.timestep
+        self.num_failures = 0  # environments reset after a numerical blow-up
+        self._gen = torch.Generator()
+        self._gen.manual_seed(0 if seed is None else int(seed))
+        n = self.num_envs
+        f64 = torch.float64
+        self._target = torch.zeros(n, 2, dtype=f64)
+        self._obj_true = torch.zeros(n, 5, dtype=f64)
+        self._obj_obs = torch.zeros(n, 5, dtype=f64)
+        self._hold = torch.zeros(n, 3, dtype=f64)
+        self._steps = torch.zeros(n, dtype=torch.long)
+        self._prev_xz = torch.zeros(n, 2, dtype=f64)
+        self._prev_contact = torch.ones(n, dtype=torch.bool)
+        self._outcome = task.Outcome.zeros(n, f64)
+        self._make_specs()
+
+    # ------------------------------------------------------------ specs
+
+    def _make_specs(self) -> None:
+        n, dev, f32 = self.num_envs, self.device, torch.float32
+        r = self.cfg.robot
+        q_lim = torch.tensor([r.q_limit[i] for i in self.active], dtype=f32)
+        lim = torch.stack([q_lim, torch.full_like(q_lim, r.qd_limit), torch.full_like(q_lim, r.qdd_limit),
+                           torch.full_like(q_lim, 1e9)])
+        high = lim.expand(n, self.n_sub, 4, self.n_joints).clone()
+        self.action_spec = Composite(
+            {COMMAND_KEY: Bounded(-high, high, shape=high.shape, dtype=f32, device=dev)}, shape=(n,), device=dev
+        )
+
+        def comp(keys: dict[str, int], binary: tuple[str, ...] = ()) -> Composite:
+            return Composite({k: (Binary(n=d, shape=(n, d), dtype=f32, device=dev) if k in binary
+                                  else Unbounded(shape=(n, d), dtype=f32, device=dev)) for k, d in keys.items()},
+                             shape=(n,), device=dev)
+
+        self.observation_spec = Composite(
+            policy=comp({"object": 5, "target": 2}),
+            critic=comp(CRITIC_KEYS, binary=("thrown",)),
+            outcome=comp(OUTCOME_KEYS, binary=("success", "crossed", "released")),
+            reward_terms=comp({k: 1 for k in REWARD_TERMS}),
+            shape=(n,), device=dev,
+        )
+        self.reward_spec = Unbounded(shape=(n, 1), dtype=f32, device=dev)
+        self.done_spec = Composite(
+            {k: Binary(n=1, shape=(n, 1), dtype=torch.bool, device=dev) for k in ("done", "terminated", "truncated")},
+            shape=(n,), device=dev,
+        )
+
+    # ------------------------------------------------------------ reset
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: object) -> TensorDictBase:
+        n = self.num_envs
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        mask = torch.ones(n, dtype=torch.bool) if mask is None else mask.reshape(n).cpu().bool()
+        ids_t = mask.nonzero().squeeze(-1)
+        k = int(ids_t.numel())
+        if k:
+            self._reset_ids(ids_t)
+        obs = self._observation()
+        obs.update(self._done_td(torch.zeros(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool)))
+        return obs
+
+    def _reset_ids(self, ids_t: torch.Tensor) -> None:
+        k, cfg, gen = int(ids_t.numel()), self.cfg, self._gen
+        true = sampling.sample_objects(cfg, k, gen)
+        est = sampling.estimate_objects(cfg, true, gen)
+        target = sampling.sample_targets(cfg, k, gen)
+        q0 = sampling.sample_joints(cfg, k, gen)
+        ids = ids_t.numpy()
+        self.sim.set_objects(ids, {f: true[f].numpy() for f in OBJECT_FIELDS})
+        self.sim.reset(ids, q0.numpy())
+        self._obj_true[ids_t] = torch.stack([true[f] for f in OBJECT_FIELDS], -1)
+        self._obj_obs[ids_t] = torch.stack([est[f] for f in OBJECT_FIELDS], -1)
+        self._target[ids_t] = target
+        self._hold[ids_t] = q0
+        self._steps[ids_t] = 0
+        self._prev_xz[ids_t] = torch.from_numpy(self.sim.obj_pos[ids][:, :2].copy())
+        self._prev_contact[ids_t] = True
+        m = torch.zeros(self.num_envs, dtype=torch.bool)
+        m[ids_t] = True
+        self._outcome.reset(m)
+
+    def set_state(self, ids: torch.Tensor, *, q0: torch.Tensor | None = None, target: torch.Tensor | None = None,
+                  object_true: torch.Tensor | None = None, object_obs: torch.Tensor | None = None) -> None:
+        """Overwrite the configuration of freshly reset episodes ``ids`` (evaluation, planning).
+
+        object_* rows are (mass, width, height, mu_s, mu_k); object_obs defaults to object_true.
+        Call right after ``reset()``; re-places the object and reseeds nothing.
+        """
+        ids_t = torch.as_tensor(ids, dtype=torch.long).reshape(-1)
+        ids = ids_t.numpy()
+        if object_true is not None:
+            object_true = torch.as_tensor(object_true, dtype=torch.float64).reshape(-1, 5)
+            self._check_object(object_true)
+            self._obj_true[ids_t] = object_true
+            self._obj_obs[ids_t] = object_true if object_obs is None else torch.as_tensor(object_obs, dtype=torch.float64)
+            self.sim.set_objects(ids, {f: object_true[:, i].numpy() for i, f in enumerate(OBJECT_FIELDS)})
+        elif object_obs is not None:
+            self._obj_obs[ids_t] = torch.as_tensor(object_obs, dtype=torch.float64)
+        if target is not None:
+            self._target[ids_t] = torch.as_tensor(target, dtype=torch.float64).reshape(-1, 2)
+        if q0 is not None:
+            self._hold[ids_t] = torch.as_tensor(q0, dtype=torch.float64).reshape(-1, 3)
+        self.sim.reset(ids, self._hold[ids_t].numpy())
+        self._prev_xz[ids_t] = torch.from_numpy(self.sim.obj_pos[ids][:, :2].copy())
+
+    def _check_object(self, obj: torch.Tensor) -> None:
+        tray = self.cfg.tray.size
+        for i, f in enumerate(OBJECT_FIELDS):
+            col = obj[:, i]
+            if not torch.isfinite(col).all() or (col <= 0).any():
+                raise ValueError(f"object.{f}: must be finite and > 0, got {col.tolist()}")
+        if (obj[:, 1] > min(tray[0], tray[1])).any():
+            raise ValueError(f"object.width: wider than the tray ({min(tray[:2])} m): {obj[:, 1].tolist()}")
+        if ((obj[:, 3:] > 2.0)).any():
+            raise ValueError(f"object.mu_s/mu_k: friction must be in (0, 2], got {obj[:, 3:].tolist()}")
+
+    # ------------------------------------------------------------ step
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        n = self.num_envs
+        cmd = tensordict.get(COMMAND_KEY)
+        if tuple(cmd.shape) != (n, self.n_sub, 4, self.n_joints):
+            raise ValueError(f"command: expected shape ({n}, {self.n_sub}, 4, {self.n_joints}), got {tuple(cmd.shape)}")
+        if not torch.isfinite(cmd).all():
+            raise ValueError("command: contains NaN or inf")
+        cmd = cmd.detach().to("cpu", torch.float64)
+        q_ref = self._hold[:, None, :].expand(n, self.n_sub, 3).clone()
+        qd_ref = torch.zeros_like(q_ref)
+        q_ref[..., self.active] = cmd[:, :, 0]
+        qd_ref[..., self.active] = cmd[:, :, 1]
+        rec, failed_np = self.sim.step(q_ref.numpy(), qd_ref.numpy())
+        failed = torch.from_numpy(failed_np)
+        obj_xz = torch.from_numpy(rec.obj_pos[..., :2])
+        obj_vxz = torch.from_numpy(rec.obj_vel[..., :2])
+        contact = torch.from_numpy(rec.tray_contact)
+        t0 = self._steps.to(torch.float64) * self.n_sub * self.dt
+        z_cross = torch.maximum(self._target[:, 1], self._obj_true[:, 2] / 2)
+        task.update_outcome(
+            self._outcome, obj_xz=obj_xz, obj_vxz=obj_vxz, contact=contact, prev_xz=self._prev_xz,
+            prev_contact=self._prev_contact, ee_speed=torch.from_numpy(rec.ee_speed), target=self._target,
+            z_cross=z_cross, t0=t0, dt=self.dt, radius=self.cfg.task.success_radius,
+        )
+        self._prev_xz = obj_xz[:, -1].clone()
+        self._prev_contact = contact[:, -1].clone()
+        self._steps += 1
+        ground = torch.from_numpy(rec.floor_contact.any(1))
+        robot_hit = torch.from_numpy(rec.robot_env_contact.any(1))
+        terminated = (ground | robot_hit) & ~failed
+        thrown = ~contact[:, -1]
+        last = cmd[:, -1]
+        terms = task.reward_terms(
+            live=~terminated, thrown=thrown, p_obj=obj_xz[:, -1], v_obj=obj_vxz[:, -1], p_target=self._target,
+            qd=last[:, 1], qdd=last[:, 2], j=last[:, 3], radius=self.cfg.task.success_radius,
+            kernel_a=self.cfg.reward.kernel_a,
+        )
+        reward = task.total_reward(terms, self.cfg.reward)
+        if failed.any():
+            self.num_failures += int(failed.sum())
+            ids = failed.nonzero().squeeze(-1)
+            self.sim.reset(ids.numpy(), self._hold[ids].numpy())
+            reward = torch.where(failed, torch.zeros_like(reward), reward)
+        out = self._observation()
+        rt = out.get("reward_terms")
+        for k, v in terms.items():
+            rt.set(k, torch.nan_to_num(v).to(torch.float32)[:, None].to(self.device))
+        out.set("reward", torch.nan_to_num(reward).to(torch.float32)[:, None].to(self.device))
+        out.update(self._done_td(terminated, failed))
+        return out
+
+    def _done_td(self, terminated: torch.Tensor, truncated: torch.Tensor) -> TensorDict:
+        n, dev = self.num_envs, self.device
+        return TensorDict({
+            "terminated": terminated.reshape(n, 1).to(dev),
+            "truncated": truncated.reshape(n, 1).to(dev),
+            "done": (terminated | truncated).reshape(n, 1).to(dev),
+        }, batch_size=[n], device=dev)
+
+    # ------------------------------------------------------------ observation
+
+    def _observation(self) -> TensorDict:
+        sim, n = self.sim, self.num_envs
+        q = torch.from_numpy(sim.arm_q.copy())
+        qd = torch.from_numpy(sim.arm_qd.copy())
+        tray_pos = torch.from_numpy(sim.sensor("tray_pos"))
+        tray_vel = torch.from_numpy(sim.sensor("tray_linvel"))
+        tray_w = torch.from_numpy(sim.sensor("tray_angvel"))[:, 1]
+        pitch = q.sum(-1)
+        obj = torch.from_numpy(sim.obj_pos.copy())
+        objv = torch.from_numpy(sim.obj_vel.copy())
+        rel = torch.from_numpy(sim.sensor("object_rel_pos"))
+        relv = torch.from_numpy(sim.sensor("object_rel_linvel"))
+        contact = torch.from_numpy(sim.sensor("tray_contact")[:, 0] > 0)
+        critic = {
+            "joint_pos": q,
+            "joint_vel": qd,
+            "ee_pose": torch.stack([tray_pos[:, 0], tray_pos[:, 2], pitch], -1),
+            "ee_vel": torch.stack([tray_vel[:, 0], tray_vel[:, 2], tray_w], -1),
+            "object_pose_rel": torch.stack([rel[:, 0], rel[:, 2], obj[:, 2] - pitch], -1),
+            "object_vel_rel": torch.stack([relv[:, 0], relv[:, 2], objv[:, 2] - qd.sum(-1)], -1),
+            "object_true": self._obj_true,
+            "thrown": (~contact).to(torch.float64)[:, None],
+            "progress": (self._steps.to(torch.float64) / self.cfg.task.horizon)[:, None],
+        }
+        outc = self._outcome.as_dict()
+        outcome = {k: (v if v.dim() == 2 else v[:, None]).to(torch.float64) for k, v in outc.items()}
+        outcome["error"] = torch.nan_to_num(outcome["error"], posinf=1e3)
+        outcome["min_dist"] = torch.nan_to_num(outcome["min_dist"], posinf=1e3)
+
+        def td(d: dict[str, torch.Tensor]) -> TensorDict:
+            return TensorDict({k: torch.nan_to_num(v).to(torch.float32) for k, v in d.items()}, batch_size=[n])
+
+        out = TensorDict({
+            "policy": td({"object": self._obj_obs, "target": self._target}),
+            "critic": td(critic),
+            "outcome": td(outcome),
+            "reward_terms": td({k: torch.zeros(n, 1) for k in REWARD_TERMS}),
+        }, batch_size=[n])
+        return out.to(self.device) if self.device.type != "cpu" else out
+
+    def _set_seed(self, seed: int | None) -> int | None:
+        self._gen.manual_seed(0 if seed is None else int(seed))
+        return seed
+
+    # ------------------------------------------------------------ helpers
+
+    @property
+    def policy_dt(self) -> float:
+        """Seconds per policy step."""
+        return self.n_sub * self.dt
