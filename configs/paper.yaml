@@ -2,7 +2,8 @@
 # Units: m, kg, s, rad. Every field is documented in src/np_throw/config.py.
 env:
   sim:
-    timestep: 0.002          # s; the coarsest step that passes scripts/timestep_study.py
+    timestep: 0.001          # s; see docs/timestep_study.md (no step coarser than the 2 kHz
+                             # reference meets the 2 %/2 cm goal; 1 kHz: median 5 %/3 cm)
     policy_rate: 20.0        # Hz (64 steps = 3.2 s)
     integrator: implicitfast
     nthread: 0               # 0: all cores

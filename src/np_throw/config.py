@@ -32,13 +32,19 @@ def _range(lo: float, hi: float) -> list[float]:
 class SimConfig:
     """Physics and rates."""
 
-    timestep: float = 1.0 / 500.0  # s, physics step (chosen by scripts/timestep_study.py)
+    timestep: float = 1.0 / 1000.0  # s, physics step (see docs/timestep_study.md)
     policy_rate: float = 20.0  # Hz; substeps = 1 / (policy_rate * timestep)
     integrator: str = "implicitfast"  # MuJoCo integrator
     nthread: int = 0  # threads for mujoco.batch (0: all cores)
     slip_speed: float = 0.01  # m/s; tangential contact speed above which mu_k replaces mu_s
     impratio: float = 1.0  # MuJoCo friction-to-normal impedance ratio
+    noslip_iterations: int = 0  # MuJoCo noslip solver passes (0: off)
     cone: str = "elliptic"  # friction cone: elliptic or pyramidal
+    solref: list[float] = field(default_factory=lambda: [0.02, 1.0])  # object contacts: time constant
+    # (s), damping ratio
+    solimp: list[float] = field(default_factory=lambda: [0.9, 0.95, 0.001])  # object contact impedance
+    contact_gap: float = 0.003  # m; the object counts as on the tray while its lowest point is
+    # within this of the tray surface (above it), so micro-separations are not releases
     device: str = "cpu"  # torch device for the env's tensors
 
     @property

@@ -26,14 +26,16 @@ def make_integrator(cfg: EnvConfig, joint_index: list[int], dt: float | None = N
 
 
 def make_env(cfg: EnvConfig | str | dict | None = None, num_envs: int = 16, seed: int | None = 0,
-             device: str | torch.device | None = None, normalize: bool = True) -> TransformedEnv:
+             device: str | torch.device | None = None, normalize: bool = True,
+             overrides: list[str] | None = None) -> TransformedEnv:
     """``TransformedEnv(ThrowEnv, Compose(JerkIntegrator, [CatFrames], VecNorm, StepCounter, RewardSum))``.
 
-    cfg: an EnvConfig, a YAML path (its ``env:`` section), a dict, or None for the paper's.
+    cfg: an EnvConfig, a YAML path (its ``env:`` section), a dict, or None for the paper's;
+    overrides: ``key=value`` strings applied on top (e.g. ``"sim.timestep=0.001"``).
     The observation normalization keeps running statistics over the batch (VecNormV2);
     freeze it for evaluation with ``env.transform[...].freeze()``.
     """
-    cfg = load_env_config(cfg)
+    cfg = load_env_config(cfg, overrides)
     base = ThrowEnv(cfg, num_envs=num_envs, seed=seed, device=device)
     transforms = [make_integrator(cfg, base.active)]
     if cfg.task.obs_history > 1:

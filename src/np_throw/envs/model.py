@@ -83,6 +83,7 @@ def build_spec(cfg: EnvConfig) -> mujoco.MjSpec:
         mujoco.mjtCone.mjCONE_ELLIPTIC if s.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
     )
     spec.option.impratio = s.impratio
+    spec.option.noslip_iterations = s.noslip_iterations
     world = spec.worldbody
 
     def env_geom(body: mujoco.MjsBody, **kw: object) -> mujoco.MjsGeom:
@@ -183,7 +184,8 @@ def build_spec(cfg: EnvConfig) -> mujoco.MjSpec:
     obj.explicitinertial = True
     obj.add_geom(name="object", type=mujoco.mjtGeom.mjGEOM_BOX if shape == "box" else mujoco.mjtGeom.mjGEOM_CYLINDER,
                  size=size, contype=OBJECT_BIT, conaffinity=ENV_BIT | ROBOT_BIT, priority=1,
-                 friction=[float(np.mean(o.mu_s)), 0.005, 0.0001], condim=3, rgba=[0.8, 0.4, 0.1, 1])
+                 friction=[float(np.mean(o.mu_s)), 0.005, 0.0001], condim=3, rgba=[0.8, 0.4, 0.1, 1],
+                 solref=list(s.solref), solimp=list(s.solimp) + [0.5, 2.0])
     obj.add_site(name="object_site")
 
     def contact_sensor(name: str, geom1: str, dataspec: int, objtype: mujoco.mjtObj = mujoco.mjtObj.mjOBJ_GEOM) -> None:

@@ -4,6 +4,17 @@ Static and dynamic friction: MuJoCo has one coefficient per contact, so before e
 substep each simulation's object friction is set to ``mu_s`` while the object sticks to the
 tray (tangential contact speed below ``sim.slip_speed``) and to ``mu_k`` while it slides.
 Contacts take the object's coefficient (its geom has the higher priority).
+
+Torque limits: the PD law is integrated implicitly (its damping term, by ``implicitfast``),
+but MuJoCo's implicit derivative ignores ``forcerange`` clamping, which would make a
+saturated joint too heavily damped, by an amount that depends on the timestep. So before
+every substep each joint whose PD torque would exceed its limit is switched to a pure
+motor at the limit (its bias terms zeroed), and back to PD once it is inside.
+
+"On the tray" (the complement of the paper's thrown flag): a tray-object contact exists, or
+the object's lowest point is within ``sim.contact_gap`` above the tray surface while over
+it. Soft contacts flicker on and off at sub-millimetre separations; without the gap each
+flicker would count as a release.
 """
 
 from __future__ import annotations
@@ -56,15 +67,18 @@ class BatchSim:
         self._geom_friction = b.expand("geom_friction")
         self._body_mass = b.expand("body_mass")
         self._body_inertia = b.expand("body_inertia")
+        self._biasprm = b.expand("actuator_biasprm")
         self.qpos = b.bind("qpos")
         self.qvel = b.bind("qvel")
         self.ctrl = b.bind("ctrl")
         self.kp = np.asarray(cfg.robot.stiffness, dtype=np.float64)
         self.kd = np.asarray(cfg.robot.damping, dtype=np.float64)
+        self.tau_max = np.asarray(cfg.robot.torque_limit, dtype=np.float64)
         n = self.num_envs
         self.mu_s = np.full(n, float(np.mean(cfg.object.mu_s)))
         self.mu_k = np.full(n, float(np.mean(cfg.object.mu_k)))
         self.half_height = np.full(n, float(np.mean(cfg.object.height)) / 2)
+        self.half_width = np.full(n, float(np.mean(cfg.object.width)) / 2)
         self._slipping = np.zeros(n, dtype=bool)
         self._warn0 = np.array(b.warning, copy=True)
 
@@ -111,6 +125,7 @@ class BatchSim:
         self.mu_s[ids] = params["mu_s"]
         self.mu_k[ids] = params["mu_k"]
         self.half_height[ids] = h / 2
+        self.half_width[ids] = w / 2
         self._geom_friction[ids, g, 0] = params["mu_s"]
         self.batch.set_const(ids)
 
@@ -134,6 +149,20 @@ class BatchSim:
         b.forward(ids, stage=mujoco.mjtStage.mjSTAGE_ACC)
         self._warn0[ids] = b.warning[ids]
 
+    def on_tray(self) -> np.ndarray:
+        """Bool [N]: the object touches or nearly touches the tray (see the module docstring)."""
+        return self._on_tray(self.batch.sensordata)
+
+    def _on_tray(self, sd: np.ndarray) -> np.ndarray:
+        s = self.idx.sensors
+        found = sd[:, s["tray_contact"].start] > 0
+        rel = sd[:, s["object_rel_pos"]]
+        phi = self.qpos[:, self.idx.obj_qpos[2]] - self.qpos[:, self.idx.arm_qpos].sum(axis=1)
+        low = self.half_width * np.abs(np.sin(phi)) + self.half_height * np.abs(np.cos(phi))
+        gap = rel[:, 2] - low
+        over = np.abs(rel[:, 0]) < self.cfg.tray.size[0] / 2 + self.half_width
+        return found | ((gap < self.cfg.sim.contact_gap) & over)
+
     # ------------------------------------------------------------ step
 
     def step(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> tuple[SubstepRecord, np.ndarray]:
@@ -149,15 +178,20 @@ class BatchSim:
         failed = np.zeros(n, dtype=bool)
         slip_speed = self.cfg.sim.slip_speed
         vel_stage = mujoco.mjtStage.mjSTAGE_VEL
+        arm_q, arm_d = self.idx.arm_qpos, self.idx.arm_dof
         for k in range(n_sub):
-            self.ctrl[:] = self.kp * q_ref[:, k] + self.kd * qd_ref[:, k]
+            tau = self.kp * (q_ref[:, k] - self.qpos[:, arm_q]) + self.kd * (qd_ref[:, k] - self.qvel[:, arm_d])
+            sat = np.abs(tau) > self.tau_max
+            self._biasprm[:, :, 1] = np.where(sat, 0.0, -self.kp)
+            self._biasprm[:, :, 2] = np.where(sat, 0.0, -self.kd)
+            self.ctrl[:] = np.where(sat, np.sign(tau) * self.tau_max, self.kp * q_ref[:, k] + self.kd * qd_ref[:, k])
             self._geom_friction[:, g, 0] = np.where(self._slipping, self.mu_k, self.mu_s)
             try:
                 self.batch.step(stage=vel_stage)
             except mujoco.batch.SimulationError as err:
                 failed[err.ids] = True
             sd = self.batch.sensordata
-            on_tray = sd[:, s["tray_contact"].start] > 0
+            on_tray = self._on_tray(sd)
             rel_v = sd[:, s["object_rel_linvel"]]
             self._slipping = on_tray & (np.abs(rel_v[:, 0]) > slip_speed)
             rec["obj_pos"].append(np.array(self.obj_pos))

@@ -107,6 +107,7 @@ class Outcome:
     released: torch.Tensor  # bool
     release_time: torch.Tensor  # s since the episode start
     release_vel: torch.Tensor  # [N, 2] m/s, object vx, vz at release
+    num_releases: torch.Tensor  # tray-contact -> no-contact transitions before crossing (hops + 1)
     max_ee_speed: torch.Tensor  # m/s
 
     @classmethod
@@ -116,7 +117,7 @@ class Outcome:
         b = torch.zeros(n, dtype=torch.bool)
         return cls(success=b.clone(), crossed=b.clone(), cross_x=f.clone(), error=f.clone() + float("inf"),
                    min_dist=f.clone() + float("inf"), released=b.clone(), release_time=f.clone(),
-                   release_vel=torch.zeros(n, 2, dtype=dtype), max_ee_speed=f.clone())
+                   release_vel=torch.zeros(n, 2, dtype=dtype), num_releases=f.clone(), max_ee_speed=f.clone())
 
     def reset(self, mask: torch.Tensor) -> None:
         """Clear the episodes in ``mask``."""
@@ -172,6 +173,7 @@ def update_outcome(out: Outcome, *, obj_xz: torch.Tensor, obj_vxz: torch.Tensor,
     got, kr = last_true(rel)
     upd = got & ~was_crossed
     out.released = out.released | upd
+    out.num_releases = out.num_releases + (rel & ~was_crossed[:, None]).sum(-1).to(out.num_releases.dtype)
     out.release_time = torch.where(upd, t0 + (kr + 1).to(t0.dtype) * dt, out.release_time)
     out.release_vel = torch.where(upd[:, None], obj_vxz[ar, kr], out.release_vel)
     # distances and speeds

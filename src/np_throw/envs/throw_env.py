@@ -32,7 +32,7 @@ CRITIC_KEYS = {
 }
 OUTCOME_KEYS = {
     "success": 1, "crossed": 1, "cross_x": 1, "error": 1, "min_dist": 1, "released": 1,
-    "release_time": 1, "release_vel": 2, "max_ee_speed": 1,
+    "release_time": 1, "release_vel": 2, "num_releases": 1, "max_ee_speed": 1,
 }
 REWARD_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success", "joint_vel", "joint_acc", "jerk")
 
@@ -74,7 +74,21 @@ class ThrowEnv(EnvBase):
         self._prev_xz = torch.zeros(n, 2, dtype=f64)
         self._prev_contact = torch.ones(n, dtype=torch.bool)
         self._outcome = task.Outcome.zeros(n, f64)
+        self._staged: TensorDict | None = None
         self._make_specs()
+
+    def stage_reset(self, *, q0: torch.Tensor | None = None, target: torch.Tensor | None = None,
+                    object: torch.Tensor | None = None, object_obs: torch.Tensor | None = None) -> None:
+        """Fix the configuration of the next reset, for all N envs: q0 [N, 3] (planar joints),
+        target [N, 2] (r, z), object [N, 5] (true mass, width, height, mu_s, mu_k) and
+        object_obs [N, 5] (what the policy observes; default: the estimate of ``object``).
+        Fields left out are sampled. Used once, by the next ``reset()``."""
+        items = {"q0": q0, "target": target, "object": object, "object_obs": object_obs}
+        self._staged = TensorDict(
+            {k: torch.as_tensor(v, dtype=torch.float64).expand(self.num_envs, -1).clone()
+             for k, v in items.items() if v is not None},
+            batch_size=[self.num_envs],
+        )
 
     # ------------------------------------------------------------ specs
 
@@ -115,18 +129,42 @@ class ThrowEnv(EnvBase):
         mask = torch.ones(n, dtype=torch.bool) if mask is None else mask.reshape(n).cpu().bool()
         ids_t = mask.nonzero().squeeze(-1)
         k = int(ids_t.numel())
+        init = None if tensordict is None else tensordict.get("init", None)
+        if init is None and self._staged is not None:
+            init, self._staged = self._staged, None
         if k:
-            self._reset_ids(ids_t)
+            self._reset_ids(ids_t, init)
         obs = self._observation()
         obs.update(self._done_td(torch.zeros(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool)))
         return obs
 
-    def _reset_ids(self, ids_t: torch.Tensor) -> None:
+    def _reset_ids(self, ids_t: torch.Tensor, init: TensorDictBase | None) -> None:
+        """Sample Table I for envs ``ids_t``; entries of ``init`` ([N, ...] tensors under
+        ``q0`` [3], ``target`` [2], ``object`` [5], ``object_obs`` [5]) override the draw."""
         k, cfg, gen = int(ids_t.numel()), self.cfg, self._gen
         true = sampling.sample_objects(cfg, k, gen)
         est = sampling.estimate_objects(cfg, true, gen)
         target = sampling.sample_targets(cfg, k, gen)
         q0 = sampling.sample_joints(cfg, k, gen)
+        if init is not None:
+            def pick(key: str, width: int) -> torch.Tensor | None:
+                v = init.get(key, None)
+                if v is None:
+                    return None
+                v = torch.as_tensor(v).to("cpu", torch.float64).reshape(self.num_envs, width)[ids_t]
+                if not torch.isfinite(v).all():
+                    raise ValueError(f"init.{key}: contains NaN or inf")
+                return v
+            if (v := pick("q0", 3)) is not None:
+                q0 = v
+            if (v := pick("target", 2)) is not None:
+                target = v
+            if (v := pick("object", 5)) is not None:
+                self._check_object(v)
+                true = {f: v[:, i] for i, f in enumerate(OBJECT_FIELDS)}
+                est = sampling.estimate_objects(cfg, true, gen)
+            if (v := pick("object_obs", 5)) is not None:
+                est = {f: v[:, i] for i, f in enumerate(OBJECT_FIELDS)}
         ids = ids_t.numpy()
         self.sim.set_objects(ids, {f: true[f].numpy() for f in OBJECT_FIELDS})
         self.sim.reset(ids, q0.numpy())
@@ -140,30 +178,6 @@ class ThrowEnv(EnvBase):
         m = torch.zeros(self.num_envs, dtype=torch.bool)
         m[ids_t] = True
         self._outcome.reset(m)
-
-    def set_state(self, ids: torch.Tensor, *, q0: torch.Tensor | None = None, target: torch.Tensor | None = None,
-                  object_true: torch.Tensor | None = None, object_obs: torch.Tensor | None = None) -> None:
-        """Overwrite the configuration of freshly reset episodes ``ids`` (evaluation, planning).
-
-        object_* rows are (mass, width, height, mu_s, mu_k); object_obs defaults to object_true.
-        Call right after ``reset()``; re-places the object and reseeds nothing.
-        """
-        ids_t = torch.as_tensor(ids, dtype=torch.long).reshape(-1)
-        ids = ids_t.numpy()
-        if object_true is not None:
-            object_true = torch.as_tensor(object_true, dtype=torch.float64).reshape(-1, 5)
-            self._check_object(object_true)
-            self._obj_true[ids_t] = object_true
-            self._obj_obs[ids_t] = object_true if object_obs is None else torch.as_tensor(object_obs, dtype=torch.float64)
-            self.sim.set_objects(ids, {f: object_true[:, i].numpy() for i, f in enumerate(OBJECT_FIELDS)})
-        elif object_obs is not None:
-            self._obj_obs[ids_t] = torch.as_tensor(object_obs, dtype=torch.float64)
-        if target is not None:
-            self._target[ids_t] = torch.as_tensor(target, dtype=torch.float64).reshape(-1, 2)
-        if q0 is not None:
-            self._hold[ids_t] = torch.as_tensor(q0, dtype=torch.float64).reshape(-1, 3)
-        self.sim.reset(ids, self._hold[ids_t].numpy())
-        self._prev_xz[ids_t] = torch.from_numpy(self.sim.obj_pos[ids][:, :2].copy())
 
     def _check_object(self, obj: torch.Tensor) -> None:
         tray = self.cfg.tray.size
@@ -251,7 +265,7 @@ class ThrowEnv(EnvBase):
         objv = torch.from_numpy(sim.obj_vel.copy())
         rel = torch.from_numpy(sim.sensor("object_rel_pos"))
         relv = torch.from_numpy(sim.sensor("object_rel_linvel"))
-        contact = torch.from_numpy(sim.sensor("tray_contact")[:, 0] > 0)
+        contact = torch.from_numpy(sim.on_tray())
         critic = {
             "joint_pos": q,
             "joint_vel": qd,

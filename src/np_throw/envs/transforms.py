@@ -9,7 +9,8 @@ touches the integrator's own state. Each step it integrates
                               B = [dt^3/6 I, dt^2/2 I, dt I]
 
 at the sim rate over the policy step, clips qd and qdd to their limits after each
-substep, and hands the base env ``"command"`` [N, n_sub, 4, J] = (q, qd, qdd, jerk).
+substep (where qd is clipped, q follows the clipped velocity and an outward qdd is dropped,
+so that the state stays consistent and the rates agree), and hands the base env ``"command"`` [N, n_sub, 4, J] = (q, qd, qdd, jerk).
 """
 
 from __future__ import annotations
@@ -44,14 +45,15 @@ def integrate(x: torch.Tensor, u: torch.Tensor, dt: float, n_sub: int, qd_limit:
               action_type: str = "jerk") -> torch.Tensor:
     """Hold ``u`` (physical units) over n_sub substeps of dt from state ``x`` [..., 3, J].
 
-    Returns the command trajectory [..., n_sub, 4, J]: q, qd, qdd and the jerk actually
-    applied, after each substep (clipping qd and qdd to +-limits each substep).
+    Returns the command trajectory [..., n_sub, 4, J]: q, qd, qdd and the jerk (the commanded
+    jerk; for the other action types the finite difference of qdd), after each substep (clipping qd and qdd to +-limits each substep; see the module
+    docstring for what happens at the velocity limit).
     For "acceleration" u is qdd, for "velocity" u is qd (each then held).
     """
     q, qd, qdd = x.unbind(-2)
     out = []
     for _ in range(n_sub):
-        qdd_prev = qdd
+        q_prev, qd_prev, qdd_prev = q, qd, qdd
         if action_type == "jerk":
             q = q + dt * qd + 0.5 * dt**2 * qdd + dt**3 / 6 * u
             qd = qd + dt * qdd + 0.5 * dt**2 * u
@@ -66,9 +68,16 @@ def integrate(x: torch.Tensor, u: torch.Tensor, dt: float, n_sub: int, qd_limit:
             qd = u
         else:
             raise ValueError(f"action_type must be one of {ACTION_TYPES}, got {action_type!r}")
+        qd_free = qd
         qd = qd.clamp(-qd_limit, qd_limit)
+        clipped = qd != qd_free
+        # at the velocity limit the position follows the clipped velocity, and an acceleration
+        # that pushes further out is dropped, so q, qd, qdd stay consistent at every rate
+        q = torch.where(clipped, q_prev + 0.5 * dt * (qd_prev + qd), q)
+        qdd = torch.where(clipped & (qdd * qd > 0), torch.zeros_like(qdd), qdd)
         qdd = qdd.clamp(-qdd_limit, qdd_limit)
-        out.append(torch.stack([q, qd, qdd, (qdd - qdd_prev) / dt], dim=-2))
+        j = u if action_type == "jerk" else (qdd - qdd_prev) / dt
+        out.append(torch.stack([q, qd, qdd, j.expand_as(q)], dim=-2))
     return torch.stack(out, dim=-3)
 
 

@@ -1,0 +1,75 @@
+"""Open-loop throws that need no policy: a segment-wise jerk profile plus a braking law.
+
+``THROW_SEGMENTS`` was found by ``scripts/find_throw.py`` (a small cross-entropy search over
+piecewise-constant normalized jerk, 8 segments of 3 policy steps per joint, scoring clean
+throws: one release, upwards, end-effector below 5 m/s). From the home pose it slides a
+10 cm, 0.5 kg box (mu 0.6) along the tray and releases it once at about 2.5 m/s, landing it
+about 2.2 m from the robot base. After the profile, a braking law brings the arm
+to rest within the jerk limit.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs import EnvBase
+
+SEGMENT_STEPS = 3
+# normalized jerk per segment (rows) and joint (shoulder_lift, elbow, wrist_1)
+THROW_SEGMENTS = torch.tensor([
+    [0.42, -0.11, 0.66],
+    [-0.6, -0.27, 0.28],
+    [-0.76, -0.22, -0.19],
+    [0.86, 0.25, -0.56],
+    [0.5, 0.69, 0.04],
+    [-0.54, -0.19, -0.66],
+    [-0.29, -0.23, 0.31],
+    [0.06, 0.47, -0.27],
+])
+
+
+def brake(qd: torch.Tensor, qdd: torch.Tensor, jerk_limit: float, k_v: float = 30.0, k_a: float = 12.0) -> torch.Tensor:
+    """Normalized jerk that drives qd and qdd to zero (a critically damped law, clipped)."""
+    return (-(k_v * qd + k_a * qdd) / jerk_limit * k_a).clamp(-1.0, 1.0)
+
+
+def segment_action(step: int, segments: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor,
+                   jerk_limit: float) -> torch.Tensor:
+    """The open-loop action at policy step ``step`` for a batch: [N, J].
+
+    ``segments`` is [S, J] (shared) or [N, S, J] (one profile per env); after the profile,
+    the braking law.
+    """
+    seg = step // SEGMENT_STEPS
+    nseg = segments.shape[-2]
+    if seg < nseg:
+        a = segments[..., seg, :]
+        return a.expand_as(qd).to(qd.dtype).clone()
+    return brake(qd, qdd, jerk_limit)
+
+
+def run_profile(env: EnvBase, segments: torch.Tensor, steps: int, **init: torch.Tensor) -> TensorDictBase:
+    """Roll the transformed env ``env`` (from ``make_env``) open loop for ``steps`` steps.
+
+    ``init`` (q0, target, object, object_obs: [N, ...] or one row) fixes the configuration.
+    Returns the last step's ``"next"`` tensordict, whose ``"outcome"`` holds the results; the
+    flag ``"ended_early"`` [N] marks episodes that terminated (object on the floor, arm on the
+    stand or floor) before the object crossed its crossing elevation.
+    """
+    base = env.base_env
+    base.stage_reset(**init)
+    td = env.reset()
+    n = base.num_envs
+    early = torch.zeros(n, dtype=torch.bool)
+    ended = torch.zeros(n, dtype=torch.bool)
+    for k in range(steps):
+        td["action"] = segment_action(k, segments, td["policy", "qd"], td["policy", "qdd"],
+                                      base.cfg.robot.jerk_limit).float()
+        td = env.step(td)
+        nxt = td["next"]
+        term = nxt["terminated"].squeeze(-1) & ~ended
+        early |= term & (nxt["outcome", "crossed"].squeeze(-1) == 0)
+        ended |= nxt["done"].squeeze(-1)
+        td = nxt.exclude("reward", "done", "terminated", "truncated")
+    td.set("ended_early", early)
+    return td

@@ -1,0 +1,272 @@
+"""ThrowEnv: specs, resets, seeding, flags, rewards, termination, success, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from np_throw.config import ConfigError, EnvConfig, load_env_config
+from np_throw.envs import ThrowEnv, make_env, task
+
+
+@pytest.mark.parametrize("n", [1, 3, 8])
+def test_specs_base_env(n: int) -> None:
+    check_env_specs(ThrowEnv(num_envs=n), seed=0)
+
+
+@pytest.mark.parametrize("n", [1, 4])
+def test_specs_transformed_env(n: int) -> None:
+    check_env_specs(make_env(num_envs=n), seed=0)
+
+
+def test_specs_with_history_and_two_joints() -> None:
+    env = make_env(num_envs=2, overrides=["task.obs_history=3", "robot.active_joints=[shoulder_lift, elbow]"])
+    check_env_specs(env, seed=0)
+    assert env.action_spec.shape == (2, 2)
+    assert env.observation_spec["policy", "q"].shape == (2, 6)
+
+
+def test_actor_and_critic_keys() -> None:
+    env = make_env(num_envs=2)
+    obs = env.observation_spec
+    assert {"q", "qd", "qdd", "object", "target", "last_action"} <= set(obs["policy"].keys())
+    assert {"ee_pose", "ee_vel", "object_pose_rel", "object_vel_rel", "thrown", "progress"} <= set(obs["critic"].keys())
+    assert env.action_spec.shape == (2, 3)
+    assert float(env.action_spec.space.low.min()) == -1.0 and float(env.action_spec.space.high.max()) == 1.0
+
+
+def test_reset_mask_resamples_only_masked() -> None:
+    env = ThrowEnv(num_envs=4, seed=3)
+    td = env.reset()
+    before = td["policy", "target"].clone()
+    mask = torch.tensor([True, False, True, False]).reshape(4, 1)
+    td2 = env.reset(td.set("_reset", mask))
+    after = td2["policy", "target"]
+    assert torch.equal(after[1], before[1]) and torch.equal(after[3], before[3])
+    assert not torch.equal(after[0], before[0]) and not torch.equal(after[2], before[2])
+
+
+def test_partial_reset_reseeds_integrator_only_there() -> None:
+    env = make_env(num_envs=2, normalize=False)
+    td = env.reset()
+    td["action"] = torch.ones(2, 3)
+    td = env.step(td)["next"]
+    moved_qd = td["integrator", "x"][:, 1].clone()
+    assert moved_qd.abs().min() > 0
+    td.set("_reset", torch.tensor([[True], [False]]))
+    td = env.reset(td)
+    assert td["integrator", "x"][0, 1].abs().max() == 0
+    torch.testing.assert_close(td["integrator", "x"][1, 1], moved_qd[1])
+
+
+def rollout(seed: int) -> torch.Tensor:
+    env = make_env(num_envs=3, normalize=False, seed=seed)
+    env.set_seed(seed)
+    torch.manual_seed(seed)
+    td = env.rollout(10, break_when_any_done=False)
+    return torch.cat([td["next", "critic", "ee_pose"].flatten(), td["next", "reward"].flatten()])
+
+
+def test_seeding_determinism() -> None:
+    a, b, c = rollout(5), rollout(5), rollout(6)
+    assert torch.equal(a, b)
+    assert not torch.equal(a, c)
+
+
+def test_reset_distribution_table_one() -> None:
+    env = ThrowEnv(num_envs=256, seed=0)
+    td = env.reset()
+    obj = td["critic", "object_true"]
+    lo = torch.tensor([0.1, 0.05, 0.05, 0.2, 0.2])
+    hi = torch.tensor([1.0, 0.20, 0.25, 1.0, 1.0])
+    assert (obj >= lo - 1e-6).all() and (obj <= hi + 1e-6).all()
+    tgt = td["policy", "target"]
+    assert tgt[:, 0].min() >= 1.5 and tgt[:, 0].max() <= 3.5 and tgt[:, 1].min() >= 0 and tgt[:, 1].max() <= 2
+    q = td["critic", "joint_pos"]
+    assert q.sum(-1).abs().max() < 1e-5  # level tray
+    assert q[:, 0].min() >= -math.pi / 2 - 1e-6 and q[:, 0].max() <= 1e-6
+    assert td["critic", "thrown"].sum() == 0  # object starts on the tray
+    rel = td["critic", "object_pose_rel"]
+    torch.testing.assert_close(rel[:, 0], torch.zeros(256), atol=1e-5, rtol=0)  # centred
+    torch.testing.assert_close(rel[:, 1], obj[:, 2] / 2, atol=1e-5, rtol=0)  # resting on the surface
+
+
+def test_observed_object_is_an_estimate() -> None:
+    env = ThrowEnv(num_envs=64, cfg=load_env_config(None, ["object.estimate_noise.mu_k=0.1"]))
+    td = env.reset()
+    true, seen = td["critic", "object_true"], td["policy", "object"]
+    diff = seen - true
+    assert diff[:, 4].abs().max() <= 0.1 + 1e-6 and diff[:, 4].abs().max() > 0.01
+    assert diff[:, :4].abs().max() == 0
+
+
+def test_thrown_flag_and_release() -> None:
+    """Stand still: not thrown. Yank the tray down faster than gravity: thrown."""
+    env = make_env(num_envs=2, normalize=False)
+    home = torch.tensor(env.base_env.cfg.robot.home)
+    env.base_env.stage_reset(q0=home, target=torch.tensor([2.0, 0.5]), object=torch.tensor([0.5, 0.1, 0.1, 0.6, 0.6]))
+    td = env.reset()
+    for _ in range(3):
+        td["action"] = torch.zeros(2, 3)
+        td = env.step(td)["next"]
+    assert td["critic", "thrown"].sum() == 0
+    # shoulder down (positive), fast: the tray falls away from the object
+    for _ in range(4):
+        td["action"] = torch.tensor([[1.0, 0.0, 0.0]]).expand(2, 3).clone()
+        td = env.step(td)["next"]
+    assert td["critic", "thrown"].min() == 1
+    assert td["outcome", "released"].min() == 1
+    assert td["outcome", "release_time"].min() > 0.15
+
+
+def test_reward_terms_match_definitions() -> None:
+    p = torch.tensor([[1.0, 1.0], [2.0, 0.5]])
+    tgt = torch.tensor([[1.0, 1.1], [3.0, 0.5]])
+    v = torch.tensor([[0.0, 2.0], [-1.0, 0.0]])
+    qd = torch.tensor([[3.0, 4.0, 0.0], [1.0, 0.0, 0.0]])
+    terms = task.reward_terms(live=torch.tensor([True, False]), thrown=torch.tensor([True, True]), p_obj=p,
+                              v_obj=v, p_target=tgt, qd=qd, qdd=2 * qd, j=10 * qd, radius=0.25, kernel_a=4.0)
+    torch.testing.assert_close(terms["live_thrown"], torch.tensor([1.0, 0.0]))
+    torch.testing.assert_close(terms["position_error"], torch.tensor([0.1, 1.0]))
+    torch.testing.assert_close(terms["velocity_to_target"], torch.tensor([1.0, -1.0]))
+    torch.testing.assert_close(terms["success"], torch.tensor([1 / (math.exp(0.4) + math.exp(-0.4)), 0.0]))
+    torch.testing.assert_close(terms["joint_vel"], torch.tensor([5.0, 1.0]))
+    torch.testing.assert_close(terms["joint_acc"], torch.tensor([10.0, 2.0]))
+    torch.testing.assert_close(terms["jerk"], torch.tensor([50.0, 10.0]))
+    cfg = EnvConfig().reward
+    total = task.total_reward(terms, cfg)
+    scale = terms["success"].mean()
+    expect = (10 * terms["live_thrown"] - terms["position_error"] + 10 * terms["velocity_to_target"]
+              + 100 * terms["success"] - scale * (100 * terms["joint_vel"] + 0.1 * terms["joint_acc"]
+                                                  + 0.01 * terms["jerk"]))
+    torch.testing.assert_close(total, expect)
+    cfg.scale_penalties_by_success = False
+    assert task.total_reward(terms, cfg)[0] < total[0] - 100
+
+
+def test_env_reward_is_weighted_sum_of_logged_terms() -> None:
+    env = make_env(num_envs=4, normalize=False)
+    td = env.rollout(5, break_when_any_done=False)
+    nxt = td["next"][:, -1]
+    terms = {k: nxt["reward_terms", k].squeeze(-1) for k in env.base_env.observation_spec["reward_terms"].keys()}
+    torch.testing.assert_close(task.total_reward(terms, env.base_env.cfg.reward), nxt["reward"].squeeze(-1),
+                               rtol=1e-4, atol=1e-4)
+
+
+def test_success_crossing_geometry() -> None:
+    out = task.Outcome.zeros(3, torch.float64)
+    # three objects descending through z_c = 0.5 between two substeps, off the tray
+    prev = torch.tensor([[2.0, 0.6], [2.9, 0.6], [2.0, 0.6]], dtype=torch.float64)
+    xz = torch.tensor([[[2.1, 0.4]], [[3.1, 0.4]], [[2.1, 0.4]]], dtype=torch.float64)
+    contact = torch.tensor([[False], [False], [True]])
+    task.update_outcome(out, obj_xz=xz, obj_vxz=torch.zeros_like(xz), contact=contact, prev_xz=prev,
+                        prev_contact=torch.tensor([False, False, True]), ee_speed=torch.zeros(3, 1),
+                        target=torch.tensor([[2.3, 0.5], [2.6, 0.5], [2.05, 0.5]], dtype=torch.float64),
+                        z_cross=torch.full((3,), 0.5, dtype=torch.float64), t0=torch.zeros(3, dtype=torch.float64),
+                        dt=0.002, radius=0.25)
+    torch.testing.assert_close(out.cross_x[:2], torch.tensor([2.05, 3.0], dtype=torch.float64))
+    assert out.success.tolist() == [True, False, False]  # 0.25 m from the target counts; 0.4 m does not
+    assert out.crossed.tolist() == [True, True, False]  # still on the tray: no crossing
+    torch.testing.assert_close(out.error[:2], torch.tensor([0.25, 0.4], dtype=torch.float64))
+
+
+def test_ground_contact_terminates() -> None:
+    """Tip the tray: the object slides off and hits the floor, which ends the episode."""
+    env = make_env(num_envs=1, normalize=False)
+    env.base_env.stage_reset(q0=torch.tensor([-0.3, 0.6, -0.3]), target=torch.tensor([2.0, 0.5]),
+                             object=torch.tensor([0.3, 0.1, 0.1, 0.3, 0.3]))
+    td = env.reset()
+    terminated_at = None
+    for k in range(60):
+        td["action"] = torch.tensor([[0.0, 0.0, 0.6 if k < 4 else -0.6 if k < 8 else 0.0]])
+        out = env.step(td)
+        if out["next", "terminated"].item():
+            terminated_at = k
+            break
+        td = out["next"]
+    assert terminated_at is not None
+    assert out["next", "outcome", "success"].item() == 0
+
+
+def test_time_limit_truncates() -> None:
+    env = make_env(num_envs=2, normalize=False, overrides=["task.horizon=5"])
+    td = env.reset()
+    truncated = []
+    for _ in range(5):
+        td["action"] = torch.zeros(2, 3)
+        out = env.step(td)
+        truncated.append(out["next", "truncated"].squeeze(-1))
+        td = out["next"]
+    assert truncated[-1].all()
+    assert not torch.stack(truncated[:-1]).any()
+
+
+# ---------------------------------------------------------------- bad input
+
+
+@pytest.mark.parametrize(
+    ("override", "field"),
+    [
+        ("object.mass=[-0.1, 1.0]", "object.mass"),
+        ("object.width=[0.0, 0.1]", "object.width"),
+        ("object.height=[0.05, 0.01]", "object.height"),
+        ("object.width=[0.05, 0.3]", "object.width"),
+        ("object.mu_s=[0.2, 3.0]", "object.mu_s"),
+        ("object.mu_k=[-1, 0.5]", "object.mu_k"),
+        ("target.r=[1.5, 30.0]", "target.r"),
+        ("target.z=[-1.0, 1.0]", "target.z"),
+        ("sim.timestep=0.0007", "sim.timestep"),
+        ("sim.policy_rate=100", "sim.policy_rate"),
+        ("task.action_type=torque", "task.action_type"),
+        ("robot.active_joints=[elbow, base]", "robot.active_joints"),
+    ],
+)
+def test_bad_config_names_field(override: str, field: str) -> None:
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        load_env_config(None, [override])
+
+
+def test_unknown_config_key() -> None:
+    with pytest.raises(ConfigError, match="unknown keys"):
+        load_env_config(None, ["object.colour=red"])
+
+
+def test_bad_staged_object_names_field() -> None:
+    env = ThrowEnv(num_envs=2)
+    env.stage_reset(object=torch.tensor([0.5, 0.3, 0.1, 0.5, 0.5]))
+    with pytest.raises(ValueError, match="object.width"):
+        env.reset()
+    env.stage_reset(object=torch.tensor([-0.5, 0.1, 0.1, 0.5, 0.5]))
+    with pytest.raises(ValueError, match="object.mass"):
+        env.reset()
+
+
+def test_bad_actions() -> None:
+    env = make_env(num_envs=2)
+    td = env.reset()
+    td["action"] = torch.zeros(2, 2)
+    with pytest.raises(ValueError, match="action"):
+        env.step(td)
+    td["action"] = torch.full((2, 3), float("nan"))
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(td)
+
+
+def test_blow_up_is_contained() -> None:
+    """A NaN state in one simulation is flagged, truncated, reset and counted; others go on."""
+    env = make_env(num_envs=3, normalize=False)
+    td = env.reset()
+    env.base_env.sim.qvel[1, :] = float("nan")
+    td["action"] = torch.zeros(3, 3)
+    out = env.step(td)["next"]
+    assert out["truncated"].squeeze(-1).tolist() == [False, True, False]
+    assert env.base_env.num_failures == 1
+    for key in ("policy", "critic"):
+        for v in out[key].values(True, True):
+            assert torch.isfinite(v).all()
+    td = env.reset(out.set("_reset", out["done"]))
+    td["action"] = torch.zeros(3, 3)
+    assert not env.step(td)["next", "done"].any()
