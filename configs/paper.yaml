@@ -9,6 +9,9 @@ env:
     nthread: 0               # 0: all cores
     slip_speed: 0.01         # m/s; mu_s below, mu_k above
     cone: elliptic
+    solref: [0.01, 1.5]      # object contacts: time constant (s), damping ratio (study)
+    solimp: [0.9, 0.95, 0.001]
+    contact_gap: 0.003       # m; within this above the tray the object counts as on it
     impratio: 1.0
     device: cpu
   robot:

@@ -25,7 +25,8 @@ def test_model_geometry_matches_ur5e() -> None:
     r = cfg.robot
     reach = r.upper_arm + r.forearm + r.flange_offset + cfg.tray.offset[0]
     assert abs(tray[0] - reach) < 1e-9
-    assert abs(tray[2] - (r.stand_height + r.base_height + r.wrist_2_offset + cfg.tray.offset[1] + cfg.tray.size[2])) < 1e-9
+    height = r.stand_height + r.base_height + r.wrist_2_offset + cfg.tray.offset[1] + cfg.tray.size[2]
+    assert abs(tray[2] - height) < 1e-9
 
 
 def tilt_test(mu_s: float, mu_k: float, seconds: float = 2.0, rate: float = 0.4) -> tuple[float, np.ndarray]:

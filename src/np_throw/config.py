@@ -40,7 +40,7 @@ class SimConfig:
     impratio: float = 1.0  # MuJoCo friction-to-normal impedance ratio
     noslip_iterations: int = 0  # MuJoCo noslip solver passes (0: off)
     cone: str = "elliptic"  # friction cone: elliptic or pyramidal
-    solref: list[float] = field(default_factory=lambda: [0.02, 1.0])  # object contacts: time constant
+    solref: list[float] = field(default_factory=lambda: [0.01, 1.5])  # object contacts: time constant
     # (s), damping ratio
     solimp: list[float] = field(default_factory=lambda: [0.9, 0.95, 0.001])  # object contact impedance
     contact_gap: float = 0.003  # m; the object counts as on the tray while its lowest point is

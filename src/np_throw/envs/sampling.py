@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import torch
 
 from np_throw.config import EnvConfig

@@ -14,7 +14,6 @@ Per step (order of hooks):
 
 from __future__ import annotations
 
-import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
@@ -187,7 +186,7 @@ class ThrowEnv(EnvBase):
                 raise ValueError(f"object.{f}: must be finite and > 0, got {col.tolist()}")
         if (obj[:, 1] > min(tray[0], tray[1])).any():
             raise ValueError(f"object.width: wider than the tray ({min(tray[:2])} m): {obj[:, 1].tolist()}")
-        if ((obj[:, 3:] > 2.0)).any():
+        if (obj[:, 3:] > 2.0).any():
             raise ValueError(f"object.mu_s/mu_k: friction must be in (0, 2], got {obj[:, 3:].tolist()}")
 
     # ------------------------------------------------------------ step

@@ -1,16 +1,17 @@
 """JerkIntegrator: turns the policy's normalized joint jerk into substep commands.
 
 The integrated robot state ``x = [q, qd, qdd]`` travels in the tensordict under
-``("integrator", "x")`` ([N, 3, J], with the raw last action beside it); the transform writes a copy into the policy observation
-(``("policy", "q" | "qd" | "qdd" | "last_action")``), so normalization downstream never
-touches the integrator's own state. Each step it integrates
+``("integrator", "x")`` ([N, 3, J], with the raw last action beside it); the transform
+writes a copy into the policy observation (``("policy", "q" | "qd" | "qdd" | "last_action")``),
+so normalization downstream never touches the integrator's own state. Each step it integrates
 
     x_{k+1} = A x_k + B a,   A = [[I, dt I, dt^2/2 I], [0, I, dt I], [0, 0, I]],
                               B = [dt^3/6 I, dt^2/2 I, dt I]
 
 at the sim rate over the policy step, clips qd and qdd to their limits after each
 substep (where qd is clipped, q follows the clipped velocity and an outward qdd is dropped,
-so that the state stays consistent and the rates agree), and hands the base env ``"command"`` [N, n_sub, 4, J] = (q, qd, qdd, jerk).
+so that the state stays consistent and the rates agree), and hands the base env
+``"command"`` [N, n_sub, 4, J] = (q, qd, qdd, jerk).
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ POLICY_STATE_KEYS = (("policy", "q"), ("policy", "qd"), ("policy", "qdd"))
 LAST_ACTION_KEY = ("policy", "last_action")
 
 
-def transition_matrices(dt: float, n_joints: int, dtype: torch.dtype = torch.float64) -> tuple[torch.Tensor, torch.Tensor]:
+def transition_matrices(dt: float, n_joints: int,
+                        dtype: torch.dtype = torch.float64) -> tuple[torch.Tensor, torch.Tensor]:
     """The paper's A [3J, 3J] and B [3J, J] for step dt."""
     eye = torch.eye(n_joints, dtype=dtype)
     z = torch.zeros_like(eye)
@@ -46,8 +48,9 @@ def integrate(x: torch.Tensor, u: torch.Tensor, dt: float, n_sub: int, qd_limit:
     """Hold ``u`` (physical units) over n_sub substeps of dt from state ``x`` [..., 3, J].
 
     Returns the command trajectory [..., n_sub, 4, J]: q, qd, qdd and the jerk (the commanded
-    jerk; for the other action types the finite difference of qdd), after each substep (clipping qd and qdd to +-limits each substep; see the module
-    docstring for what happens at the velocity limit).
+    jerk; for the other action types the finite difference of qdd), after each substep,
+    clipping qd and qdd to +-limits each substep (the module docstring says what happens at
+    the velocity limit).
     For "acceleration" u is qdd, for "velocity" u is qd (each then held).
     """
     q, qd, qdd = x.unbind(-2)
@@ -94,7 +97,8 @@ class JerkIntegrator(Transform):
     """
 
     def __init__(self, dt: float, n_sub: int, jerk_limit: float, qd_limit: float, qdd_limit: float,
-                 joint_index: list[int], action_type: str = "jerk", init_key: tuple[str, str] = ("critic", "joint_pos")):
+                 joint_index: list[int], action_type: str = "jerk",
+                 init_key: tuple[str, str] = ("critic", "joint_pos")):
         if action_type not in ACTION_TYPES:
             raise ValueError(f"action_type must be one of {ACTION_TYPES}, got {action_type!r}")
         if dt <= 0 or n_sub < 1:

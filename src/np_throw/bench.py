@@ -1,0 +1,143 @@
+"""Throughput benchmark: the transformed env against raw ``mujoco.batch`` and gymnasium.
+
+    python -m np_throw.bench [--num-envs 1024] [--steps 10] [--config configs/paper.yaml]
+
+All three do the same work per env step: ``n_sub`` physics steps of the throwing model for
+N simulations with PD control. Prints one line per measurement and, last, one JSON object:
+``env_steps_per_s``, ``raw_physics_steps_per_s`` (in env steps), ``gym_steps_per_s``,
+``ratio_vs_raw``, ``ratio_vs_gym``, ``num_envs``, ``timestep``, ``substeps``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import mujoco
+import mujoco.batch
+import numpy as np
+import torch
+
+from np_throw.config import EnvConfig, load_env_config
+from np_throw.envs import make_env
+from np_throw.envs.model import build_model
+
+
+def bench_env(cfg: EnvConfig, n: int, steps: int) -> float:
+    """Env steps/s of the full transformed env under random actions (with auto-reset)."""
+    env = make_env(cfg, num_envs=n)
+    td = env.reset()
+    gen = torch.Generator().manual_seed(0)
+
+    def act(t: torch.Tensor) -> torch.Tensor:
+        return t.set("action", 2 * torch.rand(n, env.action_spec.shape[-1], generator=gen) - 1)
+
+    for _ in range(2):  # warm-up
+        _, td = env.step_and_maybe_reset(act(td))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, td = env.step_and_maybe_reset(act(td))
+    return n * steps / (time.perf_counter() - t0)
+
+
+def bench_raw(cfg: EnvConfig, n: int, steps: int) -> float:
+    """Env steps/s of bare ``mujoco.batch`` stepping the same model n_sub times per env step."""
+    model = build_model(cfg)
+    batch = mujoco.batch.Batch(model, n, cfg.sim.nthread, persistent=True)
+    qpos = batch.bind("qpos")
+    ctrl = batch.bind("ctrl")
+    home = np.asarray(cfg.robot.home)
+    qpos[:, :3] = home
+    qpos[:, 4] = 1.0 + 0.88
+    ctrl[:] = np.asarray(cfg.robot.stiffness) * home
+    batch.forward()
+    n_sub = cfg.sim.substeps
+    batch.step(nstep=n_sub)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        batch.step(nstep=n_sub)
+    return n * steps / (time.perf_counter() - t0)
+
+
+class SingleThrowEnv(gym.Env):
+    """One MjData of the throwing model as a gymnasium env (the baseline only)."""
+
+    def __init__(self, model: mujoco.MjModel, cfg: EnvConfig):
+        self.model, self.data = model, mujoco.MjData(model)
+        self.kp = np.asarray(cfg.robot.stiffness)
+        self.kd = np.asarray(cfg.robot.damping)
+        self.n_sub = cfg.sim.substeps
+        self.home = np.asarray(cfg.robot.home)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (model.nq + model.nv,), np.float64)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float64)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[:3] = self.home
+        self.data.qpos[4] = 1.88
+        mujoco.mj_forward(self.model, self.data)
+        return np.concatenate([self.data.qpos, self.data.qvel]), {}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+        d = self.data
+        for _ in range(self.n_sub):
+            q_ref = self.home + 0.01 * action
+            d.ctrl[:] = self.kp * q_ref
+            mujoco.mj_step(self.model, d)
+        return np.concatenate([d.qpos, d.qvel]), 0.0, False, False, {}
+
+
+def bench_gym(cfg: EnvConfig, n: int, steps: int) -> float:
+    """Env steps/s of a gymnasium SyncVectorEnv of single-MjData envs."""
+    model = build_model(cfg)
+    venv = gym.vector.SyncVectorEnv([lambda: SingleThrowEnv(model, cfg) for _ in range(n)])
+    venv.reset(seed=0)
+    acts = np.zeros((n, 3))
+    venv.step(acts)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        venv.step(acts)
+    return n * steps / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """Run the three measurements; print them and the JSON summary."""
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--num-envs", type=int, default=1024)
+    p.add_argument("--steps", type=int, default=10, help="env steps per measurement")
+    p.add_argument("--gym-steps", type=int, default=3, help="env steps for the (slow) gymnasium baseline")
+    p.add_argument("--config", type=Path, default=None)
+    p.add_argument("overrides", nargs="*", help="key=value config overrides")
+    args = p.parse_args(argv)
+    if args.num_envs < 1 or args.steps < 1:
+        p.error("--num-envs and --steps must be >= 1")
+    cfg = load_env_config(args.config, args.overrides)
+    n = args.num_envs
+    print(f"N={n}, timestep {cfg.sim.timestep} s, {cfg.sim.substeps} substeps per env step, "
+          f"{torch.get_num_threads()} torch threads")
+    raw = bench_raw(cfg, n, args.steps)
+    print(f"raw mujoco.batch      {raw:10.0f} env steps/s")
+    env = bench_env(cfg, n, args.steps)
+    print(f"transformed ThrowEnv  {env:10.0f} env steps/s")
+    gym_rate = bench_gym(cfg, n, args.gym_steps)
+    print(f"gymnasium SyncVectorEnv {gym_rate:8.0f} env steps/s")
+    result = {
+        "env_steps_per_s": round(env, 1),
+        "raw_physics_steps_per_s": round(raw, 1),
+        "gym_steps_per_s": round(gym_rate, 1),
+        "ratio_vs_raw": round(env / raw, 3),
+        "ratio_vs_gym": round(env / gym_rate, 2),
+        "num_envs": n,
+        "timestep": cfg.sim.timestep,
+        "substeps": cfg.sim.substeps,
+    }
+    print(json.dumps(result))
+    return result
+
+
+if __name__ == "__main__":
+    main()
