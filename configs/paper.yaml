@@ -8,6 +8,7 @@ env:
     integrator: implicitfast
     nthread: 0               # 0: all cores
     slip_speed: 0.01         # m/s; mu_s below, mu_k above
+    control_substeps: 10     # physics steps per mujoco.batch call (friction/saturation switch rate)
     cone: elliptic
     solref: [0.01, 1.5]      # object contacts: time constant (s), damping ratio (study)
     solimp: [0.9, 0.95, 0.001]

@@ -3,7 +3,10 @@
     python -m np_throw.bench [--num-envs 1024] [--steps 10] [--config configs/paper.yaml]
 
 All three do the same work per env step: ``n_sub`` physics steps of the throwing model for
-N simulations with PD control. Prints one line per measurement and, last, one JSON object:
+N simulations with PD control, from the same reset states (sampled objects resting on the
+trays). The env runs random actions with auto-reset; the baselines hold the arm. Raw
+physics is measured before and after the env and averaged (the machine's speed drifts).
+Prints one line per measurement and, last, one JSON object:
 ``env_steps_per_s``, ``raw_physics_steps_per_s`` (in env steps), ``gym_steps_per_s``,
 ``ratio_vs_raw``, ``ratio_vs_gym``, ``num_envs``, ``timestep``, ``substeps``.
 """
@@ -22,8 +25,7 @@ import numpy as np
 import torch
 
 from np_throw.config import EnvConfig, load_env_config
-from np_throw.envs import make_env
-from np_throw.envs.model import build_model
+from np_throw.envs import ThrowEnv, make_env
 
 
 def bench_env(cfg: EnvConfig, n: int, steps: int) -> float:
@@ -43,17 +45,17 @@ def bench_env(cfg: EnvConfig, n: int, steps: int) -> float:
     return n * steps / (time.perf_counter() - t0)
 
 
+def reset_states(cfg: EnvConfig, n: int) -> ThrowEnv:
+    """A ThrowEnv after one reset: N sampled objects resting on the trays at sampled joints."""
+    env = ThrowEnv(cfg, num_envs=n, seed=1)
+    env.reset()
+    return env
+
+
 def bench_raw(cfg: EnvConfig, n: int, steps: int) -> float:
-    """Env steps/s of bare ``mujoco.batch`` stepping the same model n_sub times per env step."""
-    model = build_model(cfg)
-    batch = mujoco.batch.Batch(model, n, cfg.sim.nthread, persistent=True)
-    qpos = batch.bind("qpos")
-    ctrl = batch.bind("ctrl")
-    home = np.asarray(cfg.robot.home)
-    qpos[:, :3] = home
-    qpos[:, 4] = 1.0 + 0.88
-    ctrl[:] = np.asarray(cfg.robot.stiffness) * home
-    batch.forward()
+    """Env steps/s of bare ``Batch.step(nstep=n_sub)`` on the same model and states, arm held."""
+    sim = reset_states(cfg, n).sim
+    batch = sim.batch
     n_sub = cfg.sim.substeps
     batch.step(nstep=n_sub)
     t0 = time.perf_counter()
@@ -63,38 +65,33 @@ def bench_raw(cfg: EnvConfig, n: int, steps: int) -> float:
 
 
 class SingleThrowEnv(gym.Env):
-    """One MjData of the throwing model as a gymnasium env (the baseline only)."""
+    """One MjData of the throwing model as a gymnasium env (the baseline only): PD-holds
+    the arm for n_sub physics steps per step, as the batched runs do."""
 
-    def __init__(self, model: mujoco.MjModel, cfg: EnvConfig):
-        self.model, self.data = model, mujoco.MjData(model)
-        self.kp = np.asarray(cfg.robot.stiffness)
-        self.kd = np.asarray(cfg.robot.damping)
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, cfg: EnvConfig):
+        self.model, self.data, self.init = model, data, mujoco.MjData(model)
+        mujoco.mj_copyData(self.init, model, data)
         self.n_sub = cfg.sim.substeps
-        self.home = np.asarray(cfg.robot.home)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (model.nq + model.nv,), np.float64)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float64)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[:3] = self.home
-        self.data.qpos[4] = 1.88
-        mujoco.mj_forward(self.model, self.data)
+        mujoco.mj_copyData(self.data, self.model, self.init)
         return np.concatenate([self.data.qpos, self.data.qvel]), {}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         d = self.data
         for _ in range(self.n_sub):
-            q_ref = self.home + 0.01 * action
-            d.ctrl[:] = self.kp * q_ref
             mujoco.mj_step(self.model, d)
         return np.concatenate([d.qpos, d.qvel]), 0.0, False, False, {}
 
 
 def bench_gym(cfg: EnvConfig, n: int, steps: int) -> float:
-    """Env steps/s of a gymnasium SyncVectorEnv of single-MjData envs."""
-    model = build_model(cfg)
-    venv = gym.vector.SyncVectorEnv([lambda: SingleThrowEnv(model, cfg) for _ in range(n)])
+    """Env steps/s of a gymnasium SyncVectorEnv of single-MjData envs on the same states."""
+    batch = reset_states(cfg, n).sim.batch
+    pairs = [(batch.get_model(i), batch.get_data(i)) for i in range(n)]
+    venv = gym.vector.SyncVectorEnv([lambda p=p: SingleThrowEnv(p[0], p[1], cfg) for p in pairs])
     venv.reset(seed=0)
     acts = np.zeros((n, 3))
     venv.step(acts)
@@ -108,7 +105,7 @@ def main(argv: list[str] | None = None) -> dict:
     """Run the three measurements; print them and the JSON summary."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--num-envs", type=int, default=1024)
-    p.add_argument("--steps", type=int, default=10, help="env steps per measurement")
+    p.add_argument("--steps", type=int, default=16, help="env steps per measurement")
     p.add_argument("--gym-steps", type=int, default=3, help="env steps for the (slow) gymnasium baseline")
     p.add_argument("--config", type=Path, default=None)
     p.add_argument("overrides", nargs="*", help="key=value config overrides")
@@ -119,10 +116,11 @@ def main(argv: list[str] | None = None) -> dict:
     n = args.num_envs
     print(f"N={n}, timestep {cfg.sim.timestep} s, {cfg.sim.substeps} substeps per env step, "
           f"{torch.get_num_threads()} torch threads")
-    raw = bench_raw(cfg, n, args.steps)
-    print(f"raw mujoco.batch      {raw:10.0f} env steps/s")
+    raw_before = bench_raw(cfg, n, args.steps)
     env = bench_env(cfg, n, args.steps)
     print(f"transformed ThrowEnv  {env:10.0f} env steps/s")
+    raw = 0.5 * (raw_before + bench_raw(cfg, n, args.steps))
+    print(f"raw mujoco.batch      {raw:10.0f} env steps/s")
     gym_rate = bench_gym(cfg, n, args.gym_steps)
     print(f"gymnasium SyncVectorEnv {gym_rate:8.0f} env steps/s")
     result = {

@@ -1,8 +1,9 @@
 """Batched physics: ``mujoco.batch.Batch`` over the throwing model, with per-sim objects.
 
-Static and dynamic friction: MuJoCo has one coefficient per contact, so before every
-substep each simulation's object friction is set to ``mu_s`` while the object sticks to the
-tray (tangential contact speed below ``sim.slip_speed``) and to ``mu_k`` while it slides.
+Static and dynamic friction: MuJoCo has one coefficient per contact, so before every chunk
+of ``sim.control_substeps`` physics steps each simulation's object friction is set to
+``mu_s`` while the object sticks to the tray (tangential contact speed below
+``sim.slip_speed``) and to ``mu_k`` while it slides.
 Contacts take the object's coefficient (its geom has the higher priority).
 
 Torque limits: the PD law is integrated implicitly (its damping term, by ``implicitfast``),
@@ -35,6 +36,8 @@ from np_throw.envs.model import (
 )
 
 OBJECT_FIELDS = ("mass", "width", "height", "mu_s", "mu_k")
+CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
+RECORD = ("qpos", "qvel", "sensordata")
 
 
 @dataclass
@@ -151,62 +154,77 @@ class BatchSim:
 
     def on_tray(self) -> np.ndarray:
         """Bool [N]: the object touches or nearly touches the tray (see the module docstring)."""
-        return self._on_tray(self.batch.sensordata)
+        return self._on_tray(np.asarray(self.batch.sensordata), np.asarray(self.qpos))
 
-    def _on_tray(self, sd: np.ndarray) -> np.ndarray:
+    def _on_tray(self, sd: np.ndarray, qpos: np.ndarray) -> np.ndarray:
+        """On-tray test for sensordata [N, ..., nsensordata] and qpos [N, ..., nq]."""
         s = self.idx.sensors
-        found = sd[:, s["tray_contact"].start] > 0
-        rel = sd[:, s["object_rel_pos"]]
-        phi = self.qpos[:, self.idx.obj_qpos[2]] - self.qpos[:, self.idx.arm_qpos].sum(axis=1)
-        low = self.half_width * np.abs(np.sin(phi)) + self.half_height * np.abs(np.cos(phi))
-        gap = rel[:, 2] - low
-        over = np.abs(rel[:, 0]) < self.cfg.tray.size[0] / 2 + self.half_width
-        return found | ((gap < self.cfg.sim.contact_gap) & over)
+        found = sd[..., s["tray_contact"].start] > 0
+        rel = sd[..., s["object_rel_pos"]]
+        phi = qpos[..., self.idx.obj_qpos[2]] - qpos[..., self.idx.arm_qpos].sum(axis=-1)
+        extra = (slice(None),) + (None,) * (qpos.ndim - 2)
+        hw, hh = self.half_width[extra], self.half_height[extra]
+        low = hw * np.abs(np.sin(phi)) + hh * np.abs(np.cos(phi))
+        over = np.abs(rel[..., 0]) < self.cfg.tray.size[0] / 2 + hw
+        return found | ((rel[..., 2] - low < self.cfg.sim.contact_gap) & over)
 
     # ------------------------------------------------------------ step
+
+    def _controls(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> np.ndarray:
+        """Controls [N, c, 3] for a chunk of substeps; switches saturated joints to motors."""
+        arm_q, arm_d = self.idx.arm_qpos, self.idx.arm_dof
+        tau = self.kp * (q_ref[:, 0] - self.qpos[:, arm_q]) + self.kd * (qd_ref[:, 0] - self.qvel[:, arm_d])
+        sat = np.abs(tau) > self.tau_max
+        self._biasprm[:, :, 1] = np.where(sat, 0.0, -self.kp)
+        self._biasprm[:, :, 2] = np.where(sat, 0.0, -self.kd)
+        pd = self.kp * q_ref + self.kd * qd_ref
+        return np.where(sat[:, None, :], (np.sign(tau) * self.tau_max)[:, None, :], pd)
 
     def step(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> tuple[SubstepRecord, np.ndarray]:
         """Track the substep commands [N, n_sub, 3] with the PD actuators.
 
-        Returns the per-substep record and a bool [N] of simulations that blew up (NaN state,
-        MuJoCo warnings or errors); their state is left for the caller to reset.
+        The physics runs in chunks of (at most) ``sim.control_substeps`` steps (one ``Batch.rollout``
+        call each, commands applied every step, the state recorded after every step);
+        between chunks the friction (mu_s / mu_k) and the torque-saturation switch are
+        updated. Returns the per-substep record and a bool [N] of simulations that blew up
+        (NaN state, MuJoCo warnings or errors); their state is left for the caller to reset.
         """
         n, n_sub, _ = q_ref.shape
+        chunk = max(d for d in range(1, min(self.cfg.sim.control_substeps, n_sub) + 1) if n_sub % d == 0)
         s = self.idx.sensors
         g = self.idx.obj_geom
-        rec = {k: [] for k in SubstepRecord.__dataclass_fields__}
         failed = np.zeros(n, dtype=bool)
-        slip_speed = self.cfg.sim.slip_speed
-        vel_stage = mujoco.mjtStage.mjSTAGE_VEL
-        arm_q, arm_d = self.idx.arm_qpos, self.idx.arm_dof
-        for k in range(n_sub):
-            tau = self.kp * (q_ref[:, k] - self.qpos[:, arm_q]) + self.kd * (qd_ref[:, k] - self.qvel[:, arm_d])
-            sat = np.abs(tau) > self.tau_max
-            self._biasprm[:, :, 1] = np.where(sat, 0.0, -self.kp)
-            self._biasprm[:, :, 2] = np.where(sat, 0.0, -self.kd)
-            self.ctrl[:] = np.where(sat, np.sign(tau) * self.tau_max, self.kp * q_ref[:, k] + self.kd * qd_ref[:, k])
+        qpos, qvel, sdata = [], [], []
+        for k0 in range(0, n_sub, chunk):
+            ctrl = self._controls(q_ref[:, k0:k0 + chunk], qd_ref[:, k0:k0 + chunk])
             self._geom_friction[:, g, 0] = np.where(self._slipping, self.mu_k, self.mu_s)
             try:
-                self.batch.step(stage=vel_stage)
+                out = self.batch.rollout(chunk, control=ctrl, control_spec=CTRL_SPEC, record=RECORD)
             except mujoco.batch.SimulationError as err:
                 failed[err.ids] = True
-            sd = self.batch.sensordata
-            on_tray = self._on_tray(sd)
-            rel_v = sd[:, s["object_rel_linvel"]]
-            self._slipping = on_tray & (np.abs(rel_v[:, 0]) > slip_speed)
-            rec["obj_pos"].append(np.array(self.obj_pos))
-            rec["obj_vel"].append(np.array(self.obj_vel))
-            rec["tray_contact"].append(on_tray)
-            rec["floor_contact"].append(sd[:, s["floor_contact"].start] > 0)
-            rec["stand_contact"].append(sd[:, s["stand_contact"].start] > 0)
-            rec["robot_env_contact"].append(
-                (sd[:, s["robot_floor_contact"].start] > 0) | (sd[:, s["robot_stand_contact"].start] > 0)
-            )
-            rec["ee_speed"].append(np.linalg.norm(sd[:, s["tray_linvel"]], axis=1))
-            rec["slipping"].append(self._slipping.copy())
+                out = {name: np.repeat(np.asarray(self.batch.bind(name))[:, None], chunk, 1) for name in RECORD}
+            qpos.append(out["qpos"])
+            qvel.append(out["qvel"])
+            sdata.append(out["sensordata"])
+            on_tray = self._on_tray(out["sensordata"][:, -1], out["qpos"][:, -1])
+            rel_vx = np.abs(out["sensordata"][:, -1, s["object_rel_linvel"].start])
+            self._slipping = on_tray & (rel_vx > self.cfg.sim.slip_speed)
+        qp, qv, sd = np.concatenate(qpos, 1), np.concatenate(qvel, 1), np.concatenate(sdata, 1)
         warn = np.asarray(self.batch.warning)
         failed |= (warn != self._warn0).reshape(n, -1).any(axis=1)
         self._warn0 = np.array(warn, copy=True)
         failed |= ~np.isfinite(self.qpos).all(axis=1) | ~np.isfinite(self.qvel).all(axis=1)
-        record = SubstepRecord(**{k: np.stack(v, axis=1) for k, v in rec.items()})
+        on = self._on_tray(sd, qp)
+        rel_vx = np.abs(sd[..., s["object_rel_linvel"].start])
+        record = SubstepRecord(
+            obj_pos=qp[..., self.idx.obj_qpos],
+            obj_vel=qv[..., self.idx.obj_dof],
+            tray_contact=on,
+            floor_contact=sd[..., s["floor_contact"].start] > 0,
+            stand_contact=sd[..., s["stand_contact"].start] > 0,
+            robot_env_contact=(sd[..., s["robot_floor_contact"].start] > 0)
+            | (sd[..., s["robot_stand_contact"].start] > 0),
+            ee_speed=np.linalg.norm(sd[..., s["tray_linvel"]], axis=-1),
+            slipping=on & (rel_vx > self.cfg.sim.slip_speed),
+        )
         return record, failed

@@ -177,7 +177,8 @@ def update_outcome(out: Outcome, *, obj_xz: torch.Tensor, obj_vxz: torch.Tensor,
     out.release_time = torch.where(upd, t0 + (kr + 1).to(t0.dtype) * dt, out.release_time)
     out.release_vel = torch.where(upd[:, None], obj_vxz[ar, kr], out.release_vel)
     # distances and speeds
-    dist = torch.linalg.vector_norm(obj_xz - target[:, None, :], dim=-1).amin(-1)
+    d = obj_xz - target[:, None, :]
+    dist = torch.hypot(d[..., 0], d[..., 1]).amin(-1)
     out.min_dist = torch.minimum(out.min_dist, dist)
     out.max_ee_speed = torch.maximum(out.max_ee_speed, ee_speed.amax(-1))
     cross_err = (out.cross_x - target[:, 0]).abs()

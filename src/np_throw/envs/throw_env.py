@@ -14,6 +14,7 @@ Per step (order of hooks):
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
@@ -205,8 +206,8 @@ class ThrowEnv(EnvBase):
         qd_ref[..., self.active] = cmd[:, :, 1]
         rec, failed_np = self.sim.step(q_ref.numpy(), qd_ref.numpy())
         failed = torch.from_numpy(failed_np)
-        obj_xz = torch.from_numpy(rec.obj_pos[..., :2])
-        obj_vxz = torch.from_numpy(rec.obj_vel[..., :2])
+        obj_xz = torch.from_numpy(np.ascontiguousarray(rec.obj_pos[..., :2]))
+        obj_vxz = torch.from_numpy(np.ascontiguousarray(rec.obj_vel[..., :2]))
         contact = torch.from_numpy(rec.tray_contact)
         t0 = self._steps.to(torch.float64) * self.n_sub * self.dt
         z_cross = torch.maximum(self._target[:, 1], self._obj_true[:, 2] / 2)
