@@ -8,7 +8,7 @@ env:
     integrator: implicitfast
     nthread: 0               # 0: all cores
     slip_speed: 0.01         # m/s; mu_s below, mu_k above
-    control_substeps: 10     # physics steps per mujoco.batch call (friction/saturation switch rate)
+    switch_period: 0.002     # s; friction and torque-saturation switches update this often
     cone: elliptic
     solref: [0.01, 1.5]      # object contacts: time constant (s), damping ratio (study)
     solimp: [0.9, 0.95, 0.001]
@@ -25,7 +25,7 @@ env:
     qd_limit: 3.0            # rad/s
     qdd_limit: 40.0          # rad/s^2
     jerk_limit: 150.0        # rad/s^3 (training; 100 for the deployed policy)
-    home: [-0.7853981634, 1.5707963268, -0.7853981634]
+    home: [-0.7853981633974483, 1.5707963267948966, -0.7853981633974483]
   tray:
     size: [0.21, 0.20, 0.01]
     mass: 0.4
@@ -42,8 +42,8 @@ env:
     r: [1.5, 3.5]
     z: [0.0, 2.0]
   init:                      # q1, q3 = -pi/4 +- U(-pi/4, pi/4); q2 = -(q1 + q3)
-    center: [-0.7853981634, -0.7853981634]
-    half_range: [0.7853981634, 0.7853981634]
+    center: [-0.7853981633974483, -0.7853981633974483]
+    half_range: [0.7853981633974483, 0.7853981633974483]
   reward:
     live_thrown: 10.0
     position_error: -1.0

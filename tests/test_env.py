@@ -270,3 +270,33 @@ def test_blow_up_is_contained() -> None:
     td = env.reset(out.set("_reset", out["done"]))
     td["action"] = torch.zeros(3, 3)
     assert not env.step(td)["next", "done"].any()
+
+
+def test_cylinder_objects_rest_on_the_tray() -> None:
+    env = make_env(num_envs=3, normalize=False, overrides=["object.shape=cylinder"])
+    td = env.reset()
+    for _ in range(3):
+        td["action"] = torch.zeros(3, 3)
+        td = env.step(td)["next"]
+    rel = td["critic", "object_pose_rel"]
+    torch.testing.assert_close(rel[:, 1], td["critic", "object_true"][:, 2] / 2, atol=3e-3, rtol=0)
+    assert td["critic", "thrown"].sum() == 0
+
+
+@pytest.mark.parametrize("rate", [10, 40])
+def test_policy_rate_sets_substeps(rate: int) -> None:
+    env = make_env(num_envs=2, overrides=[f"sim.policy_rate={rate}"])
+    assert env.base_env.n_sub == round(1000 / rate)
+    check_env_specs(env, seed=0)
+
+
+def test_config_from_yaml_path(tmp_path) -> None:
+    path = tmp_path / "small.yaml"
+    path.write_text("env:\n  target:\n    r: [2.0, 2.0]\n    z: [0.5, 0.5]\n")
+    td = make_env(path, num_envs=2).base_env.reset()
+    torch.testing.assert_close(td["policy", "target"], torch.tensor([[2.0, 0.5], [2.0, 0.5]]))
+
+
+def test_paper_yaml_equals_config_defaults() -> None:
+    """configs/paper.yaml and the dataclass defaults tell the same story."""
+    assert load_env_config(None) == EnvConfig()

@@ -37,9 +37,9 @@ class SimConfig:
     integrator: str = "implicitfast"  # MuJoCo integrator
     nthread: int = 0  # threads for mujoco.batch (0: all cores)
     slip_speed: float = 0.01  # m/s; tangential contact speed above which mu_k replaces mu_s
-    control_substeps: int = 10  # at most this many physics steps per mujoco.batch call (the
-    # largest divisor of the substeps); friction and torque-saturation switches update between
-    # calls, the command itself is applied every step
+    switch_period: float = 0.002  # s; the friction (mu_s / mu_k) and torque-saturation switches
+    # update this often: each mujoco.batch call runs the physics steps in between (the largest
+    # divisor of the substeps that fits); the command itself is applied every step
     impratio: float = 1.0  # MuJoCo friction-to-normal impedance ratio
     noslip_iterations: int = 0  # MuJoCo noslip solver passes (0: off)
     cone: str = "elliptic"  # friction cone: elliptic or pyramidal
@@ -211,7 +211,7 @@ def validate_env_config(cfg: EnvConfig) -> None:
            f"unknown integrator {s.integrator!r}")
     _check(s.cone in ("elliptic", "pyramidal"), "sim.cone", f"unknown cone {s.cone!r}")
     _check(s.slip_speed > 0, "sim.slip_speed", f"must be > 0, got {s.slip_speed}")
-    _check(s.control_substeps >= 1, "sim.control_substeps", f"must be >= 1, got {s.control_substeps}")
+    _check(s.switch_period > 0, "sim.switch_period", f"must be > 0, got {s.switch_period}")
     _check(s.nthread >= 0, "sim.nthread", f"must be >= 0, got {s.nthread}")
     joints = r.active_joints
     _check(len(joints) >= 1 and len(set(joints)) == len(joints) and set(joints) <= set(PLANAR_JOINTS),

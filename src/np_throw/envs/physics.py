@@ -1,15 +1,14 @@
 """Batched physics: ``mujoco.batch.Batch`` over the throwing model, with per-sim objects.
 
-Static and dynamic friction: MuJoCo has one coefficient per contact, so before every chunk
-of ``sim.control_substeps`` physics steps each simulation's object friction is set to
-``mu_s`` while the object sticks to the tray (tangential contact speed below
-``sim.slip_speed``) and to ``mu_k`` while it slides.
-Contacts take the object's coefficient (its geom has the higher priority).
+Static and dynamic friction: MuJoCo has one coefficient per contact, so every
+``sim.switch_period`` (2 ms) each simulation's object friction is set to ``mu_s`` while the
+object sticks to the tray (tangential contact speed below ``sim.slip_speed``) and to
+``mu_k`` while it slides. Contacts take the object's coefficient (its geom has the higher priority).
 
 Torque limits: the PD law is integrated implicitly (its damping term, by ``implicitfast``),
 but MuJoCo's implicit derivative ignores ``forcerange`` clamping, which would make a
-saturated joint too heavily damped, by an amount that depends on the timestep. So before
-every substep each joint whose PD torque would exceed its limit is switched to a pure
+saturated joint too heavily damped, by an amount that depends on the timestep. So every
+``sim.switch_period`` each joint whose PD torque would exceed its limit is switched to a pure
 motor at the limit (its bias terms zeroed), and back to PD once it is inside.
 
 "On the tray" (the complement of the paper's thrown flag): a tray-object contact exists, or
@@ -183,14 +182,15 @@ class BatchSim:
     def step(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> tuple[SubstepRecord, np.ndarray]:
         """Track the substep commands [N, n_sub, 3] with the PD actuators.
 
-        The physics runs in chunks of (at most) ``sim.control_substeps`` steps (one ``Batch.rollout``
+        The physics runs in chunks of ``sim.switch_period`` (at most) (one ``Batch.rollout``
         call each, commands applied every step, the state recorded after every step);
         between chunks the friction (mu_s / mu_k) and the torque-saturation switch are
         updated. Returns the per-substep record and a bool [N] of simulations that blew up
         (NaN state, MuJoCo warnings or errors); their state is left for the caller to reset.
         """
         n, n_sub, _ = q_ref.shape
-        chunk = max(d for d in range(1, min(self.cfg.sim.control_substeps, n_sub) + 1) if n_sub % d == 0)
+        per = max(1, int(round(self.cfg.sim.switch_period / self.cfg.sim.timestep)))
+        chunk = max(d for d in range(1, min(per, n_sub) + 1) if n_sub % d == 0)
         s = self.idx.sensors
         g = self.idx.obj_geom
         failed = np.zeros(n, dtype=bool)

@@ -28,9 +28,9 @@ THROW_SEGMENTS = torch.tensor([
 ])
 
 
-def brake(qd: torch.Tensor, qdd: torch.Tensor, jerk_limit: float, k_v: float = 30.0, k_a: float = 12.0) -> torch.Tensor:
-    """Normalized jerk that drives qd and qdd to zero (a critically damped law, clipped)."""
-    return (-(k_v * qd + k_a * qdd) / jerk_limit * k_a).clamp(-1.0, 1.0)
+def brake(qd: torch.Tensor, qdd: torch.Tensor, jerk_limit: float, omega: float = 8.0) -> torch.Tensor:
+    """Normalized jerk that brings qd and qdd to zero: j = -(2 w qdd + w^2 qd), clipped."""
+    return (-(2 * omega * qdd + omega**2 * qd) / jerk_limit).clamp(-1.0, 1.0)
 
 
 def segment_action(step: int, segments: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor,

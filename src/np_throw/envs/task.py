@@ -1,8 +1,9 @@
 """Task functions (pure torch): reward terms, thrown / success / crossing events, outcomes.
 
 Success, precisely: after release (no tray contact), the object's centre moves down through
-the crossing elevation ``z_c = max(z_t, h / 2)`` (``h``: object height; a target below the
-resting height of the object is judged where it lands); the crossing point ``x_c`` is
+the crossing elevation ``z_c = max(z_t, sqrt(w^2 + h^2) / 2)`` (w, h: object width and
+height; the second term is the highest its centre can be while touching the floor, so a
+target lower than that is judged where the object lands, whatever its tilt); the crossing point ``x_c`` is
 interpolated between substeps. The throw succeeds when ``|x_c - r_t| <= success_radius``:
 a basket of that half-width whose rim is at the target elevation. The reward's success
 indicator is the paper's: the object centre within ``success_radius`` of the target point.

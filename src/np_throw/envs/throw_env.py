@@ -210,7 +210,7 @@ class ThrowEnv(EnvBase):
         obj_vxz = torch.from_numpy(np.ascontiguousarray(rec.obj_vel[..., :2]))
         contact = torch.from_numpy(rec.tray_contact)
         t0 = self._steps.to(torch.float64) * self.n_sub * self.dt
-        z_cross = torch.maximum(self._target[:, 1], self._obj_true[:, 2] / 2)
+        z_cross = torch.maximum(self._target[:, 1], 0.5 * torch.hypot(self._obj_true[:, 1], self._obj_true[:, 2]))
         task.update_outcome(
             self._outcome, obj_xz=obj_xz, obj_vxz=obj_vxz, contact=contact, prev_xz=self._prev_xz,
             prev_contact=self._prev_contact, ee_speed=torch.from_numpy(rec.ee_speed), target=self._target,
