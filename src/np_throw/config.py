@@ -335,3 +335,74 @@ def load_env_config(
     data = dict(data.get("env", data))
     data = apply_overrides(data, list(overrides or []))
     return from_dict(EnvConfig, data).validate()
+
+
+# ---------------------------------------------------------------- training
+
+
+@dataclass
+class TrainConfig:
+    """PPO settings (paper: rl-games PPO; see configs/paper.yaml)."""
+
+    num_envs: int = 1024  # parallel simulations
+    horizon: int = 64  # steps per env per iteration (frames per batch = num_envs * horizon)
+    total_frames: int = 20_000_000  # env steps to train for
+    actor_hidden: list[int] = field(default_factory=lambda: [256, 256, 128])  # GELU MLP widths
+    critic_hidden: list[int] = field(default_factory=lambda: [256, 256, 128])
+    init_log_std: float = 0.0  # state-independent log std of the Gaussian before the tanh
+    lr: float = 1e-3  # Adam learning rate (start)
+    lr_schedule: str = "adaptive"  # adaptive (KL-driven, as rl-games) | fixed
+    kl_target: float = 0.008  # adaptive schedule: lr / 1.5 above 2x, x 1.5 below 0.5x
+    lr_min: float = 1e-6
+    lr_max: float = 1e-2
+    epochs: int = 5  # passes over each batch
+    minibatch_size: int = 16384
+    clip: float = 0.2  # PPO ratio clip
+    critic_coef: float = 2.0
+    entropy_coef: float = 0.0
+    gamma: float = 0.995
+    lmbda: float = 0.95
+    max_grad_norm: float = 1.0
+    normalize_advantage: bool = True
+    seed: int = 0
+    device: str = "cpu"  # torch device for the networks (cuda when present and asked)
+    checkpoint_every: int = 1  # iterations between checkpoints
+    eval_every: int = 0  # iterations between deterministic evaluations (0: never)
+    eval_configs: int = 512  # configurations per evaluation during training
+
+    def validate(self) -> TrainConfig:
+        """Raise ConfigError naming the first bad field; return self."""
+        for name in ("num_envs", "horizon", "total_frames", "epochs", "minibatch_size", "checkpoint_every"):
+            _check(int(getattr(self, name)) >= 1, f"train.{name}", f"must be >= 1, got {getattr(self, name)}")
+        for name in ("lr", "kl_target", "clip", "lr_min", "lr_max"):
+            _check(getattr(self, name) > 0, f"train.{name}", f"must be > 0, got {getattr(self, name)}")
+        _check(0 < self.gamma <= 1 and 0 < self.lmbda <= 1, "train.gamma", "gamma and lmbda must be in (0, 1]")
+        _check(self.lr_schedule in ("adaptive", "fixed"), "train.lr_schedule",
+               f"must be adaptive or fixed, got {self.lr_schedule!r}")
+        _check(all(int(h) >= 1 for h in self.actor_hidden + self.critic_hidden), "train.actor_hidden",
+               "layer widths must be >= 1")
+        _check(self.device == "cpu" or self.device.startswith("cuda"), "train.device",
+               f"must be cpu or cuda[:i], got {self.device!r}")
+        return self
+
+
+@dataclass
+class Config:
+    """A whole run: the environment and the trainer."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def validate(self) -> Config:
+        """Validate both sections."""
+        self.env.validate()
+        self.train.validate()
+        return self
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
+    """A run config from a YAML file with ``env:`` and ``train:`` sections (None: paper.yaml);
+    overrides are ``section.key=value`` strings, e.g. ``train.lr=3e-4``."""
+    data = read_yaml(CONFIG_DIR / "paper.yaml" if path is None else path)
+    data = apply_overrides(dict(data), list(overrides or []))
+    return from_dict(Config, data).validate()
