@@ -8,7 +8,7 @@ env:
     integrator: implicitfast
     nthread: 0               # 0: all cores
     slip_speed: 0.01         # m/s; mu_s below, mu_k above
-    switch_period: 0.002     # s; friction and torque-saturation switches update this often
+    switch_period: 0.01      # s; the mu_s / mu_k switch updates this often
     cone: elliptic
     solref: [0.01, 1.5]      # object contacts: time constant (s), damping ratio (study)
     solimp: [0.9, 0.95, 0.001]
@@ -59,3 +59,24 @@ env:
     success_radius: 0.25
     action_type: jerk
     obs_history: 1
+train:                       # the paper's PPO (rl-games) settings
+  num_envs: 4096
+  horizon: 64
+  total_frames: 262144000    # 1000 epochs x 4096 envs x 64 steps
+  actor_hidden: [1024, 512, 256, 128, 64]
+  critic_hidden: [1024, 512, 256, 128, 64]
+  init_log_std: 0.0
+  lr: 0.001
+  lr_schedule: adaptive
+  kl_target: 0.008
+  epochs: 5
+  minibatch_size: 16384
+  clip: 0.2
+  critic_coef: 2.0
+  entropy_coef: 0.0
+  gamma: 0.995
+  lmbda: 0.95
+  max_grad_norm: 1.0
+  normalize_advantage: true
+  seed: 0
+  device: cpu

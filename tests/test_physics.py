@@ -87,3 +87,28 @@ def test_scripted_throw_throws_a_box_two_metres() -> None:
     assert o["cross_x"].item() >= 2.0  # landed at least 2 m from the robot base
     assert o["release_vel"][0, 1].item() > 0  # thrown upwards
     assert not out["ended_early"].item()
+
+
+def test_saturated_joint_moves_like_a_motor_at_its_limit() -> None:
+    """The clamped implicit PD must not add damping: same motion as a motor at the limit."""
+    import mujoco
+
+    cfg = EnvConfig()
+    home = np.asarray(cfg.robot.home)
+    kp = np.asarray(cfg.robot.stiffness)
+
+    def shoulder_speed(motor: bool) -> float:
+        m = build_model(cfg)
+        d = mujoco.MjData(m)
+        d.qpos[:3] = home
+        d.qpos[4] = -1.0  # object out of the way
+        d.ctrl[:] = kp * (home + np.array([0.3, 0.0, 0.0]))  # far target: saturates
+        if motor:
+            m.actuator_biasprm[0, 1:3] = 0.0
+            d.ctrl[0] = cfg.robot.torque_limit[0]
+        for _ in range(20):
+            mujoco.mj_step(m, d)
+        return float(d.qvel[0])
+
+    pd, motor = shoulder_speed(False), shoulder_speed(True)
+    assert pd > 0.1 and abs(pd - motor) < 1e-6 * max(1.0, abs(motor))

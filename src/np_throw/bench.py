@@ -4,7 +4,9 @@
 
 All three do the same work per env step: ``n_sub`` physics steps of the throwing model for
 N simulations with PD control, from the same reset states (sampled objects resting on the
-trays). The env runs random actions with auto-reset; the baselines hold the arm. Raw
+trays), under random normalized jerk: the env through its transforms (with auto-reset),
+the baselines replaying PD controls of random jerk integrated the same way (one
+``Batch.rollout`` call per env step; a Python ``mj_step`` loop per gymnasium env). Raw
 physics is measured before and after the env and averaged (the machine's speed drifts).
 Prints one line per measurement and, last, one JSON object:
 ``env_steps_per_s``, ``raw_physics_steps_per_s`` (in env steps), ``gym_steps_per_s``,
@@ -26,6 +28,8 @@ import torch
 
 from np_throw.config import EnvConfig, load_env_config
 from np_throw.envs import ThrowEnv, make_env
+from np_throw.envs.physics import CTRL_SPEC
+from np_throw.envs.transforms import integrate
 
 
 def bench_env(cfg: EnvConfig, n: int, steps: int) -> float:
@@ -52,28 +56,45 @@ def reset_states(cfg: EnvConfig, n: int) -> ThrowEnv:
     return env
 
 
-def bench_raw(cfg: EnvConfig, n: int, steps: int) -> float:
-    """Env steps/s of bare ``Batch.step(nstep=n_sub)`` on the same model and states, arm held."""
-    sim = reset_states(cfg, n).sim
-    batch = sim.batch
-    n_sub = cfg.sim.substeps
-    batch.step(nstep=n_sub)
-    t0 = time.perf_counter()
+def random_controls(cfg: EnvConfig, q0: np.ndarray, steps: int, seed: int = 0) -> np.ndarray:
+    """PD controls [steps, N, n_sub, 3] of random normalized jerk integrated from q0."""
+    g = torch.Generator().manual_seed(seed)
+    r = cfg.robot
+    q = torch.as_tensor(q0, dtype=torch.float64)
+    x = torch.stack([q, torch.zeros_like(q), torch.zeros_like(q)], dim=-2)
+    out = []
     for _ in range(steps):
-        batch.step(nstep=n_sub)
+        u = (2 * torch.rand(q.shape, generator=g, dtype=torch.float64) - 1) * r.jerk_limit
+        cmd = integrate(x, u, cfg.sim.timestep, cfg.sim.substeps, r.qd_limit, r.qdd_limit)
+        x = cmd[:, -1, :3]
+        kp, kd = torch.tensor(r.stiffness, dtype=torch.float64), torch.tensor(r.damping, dtype=torch.float64)
+        out.append((kp * cmd[:, :, 0] + kd * cmd[:, :, 1]).numpy())
+    return np.stack(out)
+
+
+def bench_raw(cfg: EnvConfig, n: int, steps: int) -> float:
+    """Env steps/s of bare ``Batch.rollout`` (one call per env step) on the same model and
+    reset states, replaying random-jerk PD controls."""
+    sim = reset_states(cfg, n).sim
+    ctrl = random_controls(cfg, sim.arm_q.copy(), steps + 1)
+    n_sub = cfg.sim.substeps
+    sim.batch.rollout(n_sub, control=ctrl[0], control_spec=CTRL_SPEC, record=("qpos",))
+    t0 = time.perf_counter()
+    for k in range(steps):
+        sim.batch.rollout(n_sub, control=ctrl[k + 1], control_spec=CTRL_SPEC, record=("qpos",))
     return n * steps / (time.perf_counter() - t0)
 
 
 class SingleThrowEnv(gym.Env):
-    """One MjData of the throwing model as a gymnasium env (the baseline only): PD-holds
-    the arm for n_sub physics steps per step, as the batched runs do."""
+    """One MjData of the throwing model as a gymnasium env (the baseline only): applies one
+    PD control per physics step, n_sub physics steps per env step, as the batched runs do."""
 
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, cfg: EnvConfig):
         self.model, self.data, self.init = model, data, mujoco.MjData(model)
         mujoco.mj_copyData(self.init, model, data)
         self.n_sub = cfg.sim.substeps
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (model.nq + model.nv,), np.float64)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (3,), np.float64)
+        self.action_space = gym.spaces.Box(-np.inf, np.inf, (self.n_sub, model.nu), np.float64)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
@@ -82,22 +103,25 @@ class SingleThrowEnv(gym.Env):
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         d = self.data
-        for _ in range(self.n_sub):
+        for k in range(self.n_sub):
+            d.ctrl[:] = action[k]
             mujoco.mj_step(self.model, d)
         return np.concatenate([d.qpos, d.qvel]), 0.0, False, False, {}
 
 
 def bench_gym(cfg: EnvConfig, n: int, steps: int) -> float:
-    """Env steps/s of a gymnasium SyncVectorEnv of single-MjData envs on the same states."""
-    batch = reset_states(cfg, n).sim.batch
+    """Env steps/s of a gymnasium SyncVectorEnv of single-MjData envs on the same states and
+    controls."""
+    sim = reset_states(cfg, n).sim
+    batch = sim.batch
+    ctrl = random_controls(cfg, sim.arm_q.copy(), steps + 1)
     pairs = [(batch.get_model(i), batch.get_data(i)) for i in range(n)]
     venv = gym.vector.SyncVectorEnv([lambda p=p: SingleThrowEnv(p[0], p[1], cfg) for p in pairs])
     venv.reset(seed=0)
-    acts = np.zeros((n, 3))
-    venv.step(acts)
+    venv.step(ctrl[0])
     t0 = time.perf_counter()
-    for _ in range(steps):
-        venv.step(acts)
+    for k in range(steps):
+        venv.step(ctrl[k + 1])
     return n * steps / (time.perf_counter() - t0)
 
 

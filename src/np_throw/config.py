@@ -37,9 +37,9 @@ class SimConfig:
     integrator: str = "implicitfast"  # MuJoCo integrator
     nthread: int = 0  # threads for mujoco.batch (0: all cores)
     slip_speed: float = 0.01  # m/s; tangential contact speed above which mu_k replaces mu_s
-    switch_period: float = 0.002  # s; the friction (mu_s / mu_k) and torque-saturation switches
-    # update this often: each mujoco.batch call runs the physics steps in between (the largest
-    # divisor of the substeps that fits); the command itself is applied every step
+    switch_period: float = 0.01  # s; the friction (mu_s / mu_k) switch updates this often: each
+    # mujoco.batch call runs the physics steps in between (the largest divisor of the substeps
+    # that fits); the command itself is applied every physics step
     impratio: float = 1.0  # MuJoCo friction-to-normal impedance ratio
     noslip_iterations: int = 0  # MuJoCo noslip solver passes (0: off)
     cone: str = "elliptic"  # friction cone: elliptic or pyramidal

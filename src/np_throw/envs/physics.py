@@ -5,11 +5,9 @@ Static and dynamic friction: MuJoCo has one coefficient per contact, so every
 object sticks to the tray (tangential contact speed below ``sim.slip_speed``) and to
 ``mu_k`` while it slides. Contacts take the object's coefficient (its geom has the higher priority).
 
-Torque limits: the PD law is integrated implicitly (its damping term, by ``implicitfast``),
-but MuJoCo's implicit derivative ignores ``forcerange`` clamping, which would make a
-saturated joint too heavily damped, by an amount that depends on the timestep. So every
-``sim.switch_period`` each joint whose PD torque would exceed its limit is switched to a pure
-motor at the limit (its bias terms zeroed), and back to PD once it is inside.
+Torque limits: the PD law is integrated implicitly (its damping term, by ``implicitfast``)
+and clamped to the UR5e limits by ``forcerange``; MuJoCo drops the damping derivative of a
+clamped actuator, so saturated joints are not over-damped (checked in the tests).
 
 "On the tray" (the complement of the paper's thrown flag): a tray-object contact exists, or
 the object's lowest point is within ``sim.contact_gap`` above the tray surface while over
@@ -69,13 +67,11 @@ class BatchSim:
         self._geom_friction = b.expand("geom_friction")
         self._body_mass = b.expand("body_mass")
         self._body_inertia = b.expand("body_inertia")
-        self._biasprm = b.expand("actuator_biasprm")
         self.qpos = b.bind("qpos")
         self.qvel = b.bind("qvel")
         self.ctrl = b.bind("ctrl")
         self.kp = np.asarray(cfg.robot.stiffness, dtype=np.float64)
         self.kd = np.asarray(cfg.robot.damping, dtype=np.float64)
-        self.tau_max = np.asarray(cfg.robot.torque_limit, dtype=np.float64)
         n = self.num_envs
         self.mu_s = np.full(n, float(np.mean(cfg.object.mu_s)))
         self.mu_k = np.full(n, float(np.mean(cfg.object.mu_k)))
@@ -170,23 +166,17 @@ class BatchSim:
     # ------------------------------------------------------------ step
 
     def _controls(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> np.ndarray:
-        """Controls [N, c, 3] for a chunk of substeps; switches saturated joints to motors."""
-        arm_q, arm_d = self.idx.arm_qpos, self.idx.arm_dof
-        tau = self.kp * (q_ref[:, 0] - self.qpos[:, arm_q]) + self.kd * (qd_ref[:, 0] - self.qvel[:, arm_d])
-        sat = np.abs(tau) > self.tau_max
-        self._biasprm[:, :, 1] = np.where(sat, 0.0, -self.kp)
-        self._biasprm[:, :, 2] = np.where(sat, 0.0, -self.kd)
-        pd = self.kp * q_ref + self.kd * qd_ref
-        return np.where(sat[:, None, :], (np.sign(tau) * self.tau_max)[:, None, :], pd)
+        """Controls [N, c, 3] for a chunk of substeps: ctrl = kp q_ref + kd qd_ref."""
+        return self.kp * q_ref + self.kd * qd_ref
 
     def step(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> tuple[SubstepRecord, np.ndarray]:
         """Track the substep commands [N, n_sub, 3] with the PD actuators.
 
-        The physics runs in chunks of ``sim.switch_period`` (at most) (one ``Batch.rollout``
+        The physics runs in chunks of at most ``sim.switch_period`` (one ``Batch.rollout``
         call each, commands applied every step, the state recorded after every step);
-        between chunks the friction (mu_s / mu_k) and the torque-saturation switch are
-        updated. Returns the per-substep record and a bool [N] of simulations that blew up
-        (NaN state, MuJoCo warnings or errors); their state is left for the caller to reset.
+        between chunks the friction (mu_s / mu_k) switch is updated. Returns the per-substep
+        record and a bool [N] of simulations that blew up (NaN state, MuJoCo warnings or
+        errors); their state is left for the caller to reset.
         """
         n, n_sub, _ = q_ref.shape
         per = max(1, int(round(self.cfg.sim.switch_period / self.cfg.sim.timestep)))

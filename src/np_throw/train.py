@@ -1,0 +1,272 @@
+"""PPO training: ``python -m np_throw.train --config configs/<name>.yaml [key=value ...]``.
+
+TorchRL throughout: a ``Collector`` over ``make_env``, ``GAE``, ``ClipPPOLoss``, a
+TanhNormal ``ProbabilisticActor`` on the policy keys and a ``ValueOperator`` critic that also
+reads the privileged keys. Each iteration appends a row to ``<run_dir>/progress.csv``;
+``config.yaml`` (resolved) sits beside it; ``latest.pt`` and ``best.pt`` are checkpoints
+(networks, optimizer, observation-normalization statistics, counters); ``--resume``
+continues a killed run from ``latest.pt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import torch
+import yaml
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import TransformedEnv
+from torchrl.envs.transforms import VecNormV2
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+from tqdm import tqdm
+
+from np_throw.config import Config, apply_overrides, from_dict, load_config, to_dict
+from np_throw.envs import make_env
+from np_throw.modules import make_actor, make_critic
+
+# glibc maps and unmaps big tensors over and over on this machine kind; these made the
+# PPO update 20-35 % faster (REFERENCE.md). They must be set before the process starts.
+MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "68719476736", "MALLOC_TOP_PAD_": "1073741824"}
+PROGRESS_COLUMNS = [
+    "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
+    "success_rate", "mean_error_m", "loss_objective", "loss_critic", "loss_entropy", "kl", "entropy", "lr",
+    "action_std",
+]
+
+
+def resolve_device(name: str) -> torch.device:
+    """The configured device; cuda only when asked for and present."""
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        print(f"warning: {name} asked for but not available, using cpu", file=sys.stderr)
+        return torch.device("cpu")
+    return torch.device(name)
+
+
+def vecnorm_of(env: TransformedEnv) -> VecNormV2 | None:
+    """The observation-normalization transform of a ``make_env`` stack, if any."""
+    for t in env.transform:
+        if isinstance(t, VecNormV2):
+            return t
+    return None
+
+
+class Trainer:
+    """One PPO run: builds env, networks, collector and loss from a Config."""
+
+    def __init__(self, cfg: Config, run_dir: Path):
+        self.cfg, self.run_dir = cfg, Path(run_dir)
+        t = cfg.train
+        torch.manual_seed(t.seed)
+        self.device = resolve_device(t.device)
+        self.env = make_env(cfg.env, num_envs=t.num_envs, seed=t.seed)
+        self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device)
+        self.critic = make_critic(self.env, t.critic_hidden, self.device)
+        self.gae = GAE(gamma=t.gamma, lmbda=t.lmbda, value_network=self.critic, average_gae=False)
+        self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=t.clip, entropy_bonus=t.entropy_coef > 0,
+                                entropy_coeff=t.entropy_coef, critic_coeff=t.critic_coef,
+                                loss_critic_type="l2", normalize_advantage=t.normalize_advantage)
+        self.optim = torch.optim.Adam(self.loss.parameters(), lr=t.lr)
+        self.lr = t.lr
+        self.iteration, self.frames, self.wall = 0, 0, 0.0
+        self.best_success = -1.0
+
+    # ------------------------------------------------------------ checkpoints
+
+    def state(self) -> dict[str, Any]:
+        """Everything needed to resume or evaluate."""
+        vn = vecnorm_of(self.env)
+        return {
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "optim": self.optim.state_dict(),
+            "vecnorm": None if vn is None else vn.state_dict(), "iteration": self.iteration, "frames": self.frames,
+            "wall": self.wall, "lr": self.lr, "best_success": self.best_success, "config": to_dict(self.cfg),
+        }
+
+    def save(self, name: str) -> Path:
+        """Write ``<run_dir>/<name>`` atomically."""
+        path = self.run_dir / name
+        tmp = path.with_suffix(".tmp")
+        torch.save(self.state(), tmp)
+        os.replace(tmp, path)
+        return path
+
+    def load(self, path: Path) -> None:
+        """Restore networks, optimizer, normalization and counters."""
+        ck = torch.load(path, map_location=self.device, weights_only=False)
+        self.actor.load_state_dict(ck["actor"])
+        self.critic.load_state_dict(ck["critic"])
+        self.optim.load_state_dict(ck["optim"])
+        vn = vecnorm_of(self.env)
+        if vn is not None and ck.get("vecnorm") is not None:
+            vn.load_state_dict(ck["vecnorm"])
+        self.iteration, self.frames, self.wall = ck["iteration"], ck["frames"], ck["wall"]
+        self.lr, self.best_success = ck["lr"], ck["best_success"]
+
+    # ------------------------------------------------------------ one iteration
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        """GAE + epochs of minibatch PPO on one collected batch [N, T]; adapts the lr."""
+        t = self.cfg.train
+        with torch.no_grad():
+            self.gae(batch)
+        flat = batch.reshape(-1)
+        n = flat.shape[0]
+        mb = min(t.minibatch_size, n)
+        logs: dict[str, list[float]] = {"loss_objective": [], "loss_critic": [], "loss_entropy": [], "kl": [],
+                                        "entropy": []}
+        for _ in range(t.epochs):
+            perm = torch.randperm(n)
+            for start in range(0, n - mb + 1, mb):
+                sub = flat[perm[start:start + mb]].to(self.device)
+                out = self.loss(sub)
+                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", torch.zeros(()))
+                self.optim.zero_grad(set_to_none=True)
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), t.max_grad_norm)
+                self.optim.step()
+                logs["loss_objective"].append(float(out["loss_objective"]))
+                logs["loss_critic"].append(float(out["loss_critic"]))
+                logs["loss_entropy"].append(float(out.get("loss_entropy", torch.zeros(()))))
+                logs["kl"].append(float(out.get("kl_approx", torch.zeros(()))))
+                logs["entropy"].append(float(out.get("entropy", torch.zeros(()))))
+            kl = sum(logs["kl"][-max(1, n // mb):]) / max(1, n // mb)
+            if t.lr_schedule == "adaptive":
+                if kl > 2.0 * t.kl_target:
+                    self.lr = max(self.lr / 1.5, t.lr_min)
+                elif kl < 0.5 * t.kl_target:
+                    self.lr = min(self.lr * 1.5, t.lr_max)
+                for g in self.optim.param_groups:
+                    g["lr"] = self.lr
+        return {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
+
+    @staticmethod
+    def episode_stats(batch: TensorDictBase) -> dict[str, float]:
+        """Return, length, success and error of the episodes that ended in ``batch``."""
+        done = batch["next", "done"].squeeze(-1)
+        k = int(done.sum())
+        if k == 0:
+            return {"episodes": 0, "mean_return": math.nan, "mean_episode_length": math.nan,
+                    "success_rate": math.nan, "mean_error_m": math.nan}
+        nxt = batch["next"]
+        return {
+            "episodes": k,
+            "mean_return": float(nxt["episode_reward"].squeeze(-1)[done].mean()),
+            "mean_episode_length": float(nxt["step_count"].squeeze(-1)[done].float().mean()),
+            "success_rate": float(nxt["outcome", "success"].squeeze(-1)[done].mean()),
+            "mean_error_m": float(nxt["outcome", "error"].squeeze(-1)[done].mean()),
+        }
+
+    def append_progress(self, row: dict[str, float]) -> None:
+        """One row per iteration in progress.csv (header on the first)."""
+        path = self.run_dir / "progress.csv"
+        pd.DataFrame([row], columns=PROGRESS_COLUMNS).to_csv(path, mode="a", header=not path.exists(), index=False)
+
+    # ------------------------------------------------------------ loop
+
+    def run(self) -> None:
+        """Train until ``train.total_frames``; checkpoint every ``train.checkpoint_every``."""
+        t = self.cfg.train
+        fpb = t.num_envs * t.horizon
+        remaining = t.total_frames - self.frames
+        if remaining <= 0:
+            print(f"already trained {self.frames} frames")
+            return
+        collector = Collector(self.env, self.actor, frames_per_batch=fpb, total_frames=remaining,
+                              device="cpu", storing_device="cpu", policy_device=self.device)
+        bar = tqdm(total=t.total_frames, initial=self.frames, unit="frames", dynamic_ncols=True,
+                   disable=not sys.stderr.isatty() and os.environ.get("NP_THROW_PROGRESS") != "1")
+        t_start = time.perf_counter() - self.wall
+        t_iter = time.perf_counter()
+        try:
+            for batch in collector:
+                batch = batch.reshape(t.num_envs, -1) if batch.ndim == 1 else batch
+                stats = self.episode_stats(batch)
+                losses = self.update(batch)
+                collector.update_policy_weights_()
+                self.iteration += 1
+                self.frames += batch.numel()
+                now = time.perf_counter()
+                self.wall = now - t_start
+                fps = batch.numel() / (now - t_iter)
+                t_iter = now
+                std = float(self.actor.module[0].module.log_std.exp().mean())
+                row = {"iteration": self.iteration, "frames": self.frames, "wall_time_s": round(self.wall, 2),
+                       "frames_per_s": round(fps, 1), **stats, **losses, "lr": self.lr, "action_std": std}
+                self.append_progress(row)
+                sr = stats["success_rate"]
+                if not math.isnan(sr) and sr > self.best_success:
+                    self.best_success = sr
+                    self.save("best.pt")
+                if self.iteration % t.checkpoint_every == 0:
+                    self.save("latest.pt")
+                bar.update(batch.numel())
+                bar.set_postfix(fps=f"{fps:.0f}", success=f"{sr:.3f}", ret=f"{stats['mean_return']:.1f}")
+                print(f"iter {self.iteration:4d}  frames {self.frames:>10d}  {fps:7.0f} f/s  "
+                      f"success {sr:.3f}  return {stats['mean_return']:8.2f}  kl {losses['kl']:.4f}  "
+                      f"lr {self.lr:.2e}", flush=True)
+        finally:
+            collector.shutdown()
+            bar.close()
+        self.save("latest.pt")
+
+
+def prepare_run_dir(run_dir: Path, cfg: Config, resume: bool, overrides: list[str] | None = None) -> Config:
+    """Create the run dir and write config.yaml; on resume, reuse the saved config with the
+    command line's overrides on top (e.g. a larger ``train.total_frames``)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cfg_path = run_dir / "config.yaml"
+    if resume:
+        if not (run_dir / "latest.pt").is_file():
+            raise SystemExit(f"--resume: no checkpoint {run_dir / 'latest.pt'}")
+        saved = apply_overrides(yaml.safe_load(cfg_path.read_text()), list(overrides or []))
+        cfg = from_dict(Config, saved).validate()
+        cfg_path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    else:
+        if (run_dir / "progress.csv").exists():
+            raise SystemExit(f"{run_dir} already holds a run: pass --resume or choose another --run-dir")
+        cfg_path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    return cfg
+
+
+def trim_progress(run_dir: Path, iteration: int) -> None:
+    """Drop progress rows written after the checkpoint (a run killed between the two)."""
+    path = run_dir / "progress.csv"
+    if path.exists():
+        df = pd.read_csv(path)
+        df[df["iteration"] <= iteration].to_csv(path, index=False)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Parse the command line and train."""
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", type=Path, default=None, help="YAML with env: and train: sections")
+    p.add_argument("--run-dir", type=Path, default=None, help="default runs/<config name>")
+    p.add_argument("--resume", action="store_true", help="continue from <run_dir>/latest.pt")
+    p.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.lr=3e-4 env.sim.timestep=0.002")
+    args = p.parse_args(argv)
+    if argv is None and not all(k in os.environ for k in MALLOC_ENV):
+        os.environ.update(MALLOC_ENV)
+        os.execv(sys.executable, [sys.executable, "-m", "np_throw.train", *sys.argv[1:]])
+    cfg = load_config(args.config, args.overrides)
+    run_dir = args.run_dir or Path("runs") / (args.config.stem if args.config else "paper")
+    cfg = prepare_run_dir(run_dir, cfg, args.resume, args.overrides)
+    trainer = Trainer(cfg, run_dir)
+    if args.resume:
+        trainer.load(run_dir / "latest.pt")
+        trim_progress(run_dir, trainer.iteration)
+        print(f"resumed at iteration {trainer.iteration}, {trainer.frames} frames")
+    trainer.run()
+    print(f"done: {trainer.frames} frames in {trainer.wall:.0f} s; best success {trainer.best_success:.3f}; "
+          f"checkpoints in {run_dir}")
+
+
+if __name__ == "__main__":
+    main()

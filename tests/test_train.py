@@ -1,0 +1,94 @@
+"""Training and evaluation end to end on a tiny config (subprocesses, as a user runs them)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from np_throw.evaluate import evaluate
+from np_throw.train import PROGRESS_COLUMNS
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    run_dir = tmp_path_factory.mktemp("runs") / "tiny"
+    res = run("np_throw.train", "--config", "configs/tiny.yaml", "--run-dir", str(run_dir))
+    assert res.returncode == 0, res.stderr[-3000:]
+    return run_dir
+
+
+def test_two_iterations_write_progress_and_checkpoints(tiny_run: Path) -> None:
+    df = pd.read_csv(tiny_run / "progress.csv")
+    assert list(df.columns) == PROGRESS_COLUMNS
+    assert df["iteration"].tolist() == [1, 2]
+    assert df["frames"].tolist() == [128, 256]
+    assert (df["frames_per_s"] > 0).all() and df["lr"].notna().all()
+    assert (tiny_run / "latest.pt").is_file() and (tiny_run / "config.yaml").is_file()
+
+
+def test_resume_continues_without_losing_iterations(tiny_run: Path, tmp_path: Path) -> None:
+    import shutil
+
+    copy = tmp_path / "tiny"
+    shutil.copytree(tiny_run, copy)
+    res = run("np_throw.train", "--run-dir", str(copy), "--resume", "train.total_frames=512")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "resumed at iteration 2" in res.stdout
+    df = pd.read_csv(copy / "progress.csv")
+    assert df["iteration"].tolist() == [1, 2, 3, 4]
+    assert df["frames"].tolist() == [128, 256, 384, 512]
+
+
+def test_new_run_refuses_to_overwrite(tiny_run: Path) -> None:
+    res = run("np_throw.train", "--config", "configs/tiny.yaml", "--run-dir", str(tiny_run))
+    assert res.returncode != 0 and "already holds a run" in res.stderr
+
+
+def test_evaluate_round_trip(tiny_run: Path, tmp_path: Path) -> None:
+    """Same numbers from the command line and from a reload in this process."""
+    out = tmp_path / "eval"
+    res = run("np_throw.evaluate", "--checkpoint", str(tiny_run / "latest.pt"), "--num-configs", "12",
+              "--seed", "3", "--out", str(out), "--batch", "8")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "success rate" in res.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("success_rate", "num_configs", "mean_error_m", "mean_max_ee_speed", "mean_release_time_s"):
+        assert key in summary
+    assert summary["num_configs"] == 12
+    episodes = pd.read_csv(out / "episodes.csv")
+    assert len(episodes) == 12 and {"mass", "mu_k", "r_t", "success", "error"} <= set(episodes.columns)
+    again = evaluate(tiny_run / "latest.pt", num_configs=12, seed=3, batch=8, progress=False)
+    assert again["mean_error_m"] == pytest.approx(summary["mean_error_m"], rel=1e-6)
+    assert again["mean_max_ee_speed"] == pytest.approx(summary["mean_max_ee_speed"], rel=1e-6)
+
+
+def test_evaluate_on_a_configs_csv(tiny_run: Path, tmp_path: Path) -> None:
+    rows = pd.DataFrame({"q1": [-0.785, -0.5], "q2": [1.571, 1.0], "q3": [-0.785, -0.5], "r_t": [2.0, 2.5],
+                         "z_t": [0.5, 1.0], "mass": [0.5, 0.3], "width": [0.1, 0.08], "height": [0.1, 0.2],
+                         "mu_s": [0.6, 0.5], "mu_k": [0.5, 0.4]})
+    path = tmp_path / "configs.csv"
+    rows.to_csv(path, index=False)
+    s = evaluate(tiny_run / "latest.pt", configs=path, out=tmp_path / "e", progress=False)
+    ep = pd.read_csv(tmp_path / "e" / "episodes.csv")
+    assert s["num_configs"] == 2
+    assert ep["r_t"].round(3).tolist() == [2.0, 2.5] and ep["mass"].round(3).tolist() == [0.5, 0.3]
+    bad = rows.drop(columns=["mu_k"])
+    bad.to_csv(path, index=False)
+    with pytest.raises(ValueError, match="mu_k"):
+        evaluate(tiny_run / "latest.pt", configs=path, progress=False)
+
+
+def test_bad_checkpoint_path_is_a_clear_error(tmp_path: Path) -> None:
+    res = run("np_throw.evaluate", "--checkpoint", str(tmp_path / "missing.pt"))
+    assert res.returncode != 0 and "checkpoint not found" in res.stderr
