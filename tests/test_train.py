@@ -92,3 +92,10 @@ def test_evaluate_on_a_configs_csv(tiny_run: Path, tmp_path: Path) -> None:
 def test_bad_checkpoint_path_is_a_clear_error(tmp_path: Path) -> None:
     res = run("np_throw.evaluate", "--checkpoint", str(tmp_path / "missing.pt"))
     assert res.returncode != 0 and "checkpoint not found" in res.stderr
+
+
+def test_plot_writes_learning_curves(tiny_run: Path, tmp_path: Path) -> None:
+    res = run("np_throw.plot", str(tiny_run), "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr[-2000:]
+    png = tmp_path / "learning_curves.png"
+    assert png.is_file() and png.read_bytes()[:4] == b"\x89PNG"

@@ -1,0 +1,23 @@
+# The 2-core CPU recipe (work in progress: see docs/training.md for its measured curve).
+# Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
+# 1024 envs, [256, 256, 128] networks (the learner, not the physics, bounds CPU training
+# at the paper's size), otherwise the paper's PPO settings.
+env:
+  sim:
+    timestep: 0.002
+train:
+  num_envs: 1024
+  horizon: 64
+  total_frames: 30000000
+  actor_hidden: [256, 256, 128]
+  critic_hidden: [256, 256, 128]
+  lr: 0.001
+  lr_schedule: adaptive
+  kl_target: 0.008
+  epochs: 5
+  minibatch_size: 16384
+  clip: 0.2
+  critic_coef: 2.0
+  gamma: 0.995
+  lmbda: 0.95
+  seed: 0
