@@ -71,11 +71,12 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
     config = {
         "q1": td["critic", "joint_pos"][:, 0], "q2": td["critic", "joint_pos"][:, 1],
         "q3": td["critic", "joint_pos"][:, 2],
-        "r_t": base._target[:, 0].float(), "z_t": base._target[:, 1].float(),
+        "r_t": base.targets[:, 0].float(), "z_t": base.targets[:, 1].float(),
     }
+    true, seen = base.objects_true, base.objects_observed
     for i, f in enumerate(OBJECT_FIELDS):
-        config[f] = base._obj_true[:, i].float()
-        config[f"{f}_obs"] = base._obj_obs[:, i].float()
+        config[f] = true[:, i].float()
+        config[f"{f}_obs"] = seen[:, i].float()
     final: dict[str, torch.Tensor] = {}
     finished = torch.zeros(n, dtype=torch.bool)
     steps = torch.zeros(n, dtype=torch.long)

@@ -300,6 +300,21 @@ class ThrowEnv(EnvBase):
     # ------------------------------------------------------------ helpers
 
     @property
+    def targets(self) -> torch.Tensor:
+        """Current episodes' targets [N, 2] (r_t, z_t), m."""
+        return self._target.clone()
+
+    @property
+    def objects_true(self) -> torch.Tensor:
+        """Current episodes' simulated object models [N, 5] (mass, width, height, mu_s, mu_k)."""
+        return self._obj_true.clone()
+
+    @property
+    def objects_observed(self) -> torch.Tensor:
+        """What the policy is told of the objects [N, 5] (same fields)."""
+        return self._obj_obs.clone()
+
+    @property
     def policy_dt(self) -> float:
         """Seconds per policy step."""
         return self.n_sub * self.dt
