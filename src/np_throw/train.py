@@ -115,6 +115,7 @@ class Trainer:
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         """GAE + epochs of minibatch PPO on one collected batch [N, T]; adapts the lr."""
         t = self.cfg.train
+        batch = batch.to(self.device)
         with torch.no_grad():
             self.gae(batch)
         flat = batch.reshape(-1)
@@ -125,7 +126,7 @@ class Trainer:
         for _ in range(t.epochs):
             perm = torch.randperm(n)
             for start in range(0, n - mb + 1, mb):
-                sub = flat[perm[start:start + mb]].to(self.device)
+                sub = flat[perm[start:start + mb]]
                 out = self.loss(sub)
                 total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", torch.zeros(()))
                 self.optim.zero_grad(set_to_none=True)
