@@ -3,7 +3,7 @@
 env:
   sim:
     timestep: 0.001          # s; see docs/timestep_study.md (no step coarser than the 2 kHz
-                             # reference meets the 2 %/2 cm goal; 1 kHz: median 5 %/3 cm)
+                             # reference meets the 2 %/2 cm goal; 1 kHz: median 3.9 %/3.0 cm)
     policy_rate: 20.0        # Hz (64 steps = 3.2 s)
     integrator: implicitfast
     nthread: 0               # 0: all cores

@@ -1,6 +1,6 @@
 """Throughput benchmark: the transformed env against raw ``mujoco.batch`` and gymnasium.
 
-    python -m np_throw.bench [--num-envs 1024] [--steps 10] [--config configs/paper.yaml]
+    python -m np_throw.bench [--num-envs 1024] [--steps 16] [--config configs/paper.yaml]
 
 All three do the same work per env step: ``n_sub`` physics steps of the throwing model for
 N simulations with PD control, from the same reset states (sampled objects resting on the
@@ -31,10 +31,12 @@ from np_throw.envs import ThrowEnv, make_env
 from np_throw.envs.physics import CTRL_SPEC
 from np_throw.envs.transforms import integrate
 
+RESET_SEED = 1  # all three runs start from the same sampled reset states
+
 
 def bench_env(cfg: EnvConfig, n: int, steps: int) -> float:
     """Env steps/s of the full transformed env under random actions (with auto-reset)."""
-    env = make_env(cfg, num_envs=n)
+    env = make_env(cfg, num_envs=n, seed=RESET_SEED)
     td = env.reset()
     gen = torch.Generator().manual_seed(0)
 
@@ -51,7 +53,7 @@ def bench_env(cfg: EnvConfig, n: int, steps: int) -> float:
 
 def reset_states(cfg: EnvConfig, n: int) -> ThrowEnv:
     """A ThrowEnv after one reset: N sampled objects resting on the trays at sampled joints."""
-    env = ThrowEnv(cfg, num_envs=n, seed=1)
+    env = ThrowEnv(cfg, num_envs=n, seed=RESET_SEED)
     env.reset()
     return env
 

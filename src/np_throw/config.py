@@ -123,7 +123,8 @@ class TargetConfig:
 
 @dataclass
 class InitConfig:
-    """Initial joints: q_i = centre + U(-half_range, half_range); wrist_1 levels the tray."""
+    """Initial joints: q1, q3 = centre + U(-half_range, half_range); the elbow q2 = -(q1 + q3)
+    levels the tray."""
 
     center: list[float] = field(default_factory=lambda: [-math.pi / 4, -math.pi / 4])
     half_range: list[float] = field(default_factory=lambda: [math.pi / 4, math.pi / 4])
@@ -277,8 +278,33 @@ def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
         if dataclasses.is_dataclass(tp) and isinstance(tp, type):
             kwargs[key] = from_dict(tp, value or {}, f"{prefix}{key}.")
         else:
-            kwargs[key] = value
+            kwargs[key] = _coerce(tp, value, f"{prefix}{key}")
     return cls(**kwargs)
+
+
+def _coerce(tp: Any, value: Any, name: str) -> Any:
+    """Convert YAML scalars to the field's type (PyYAML reads ``3e-4`` as a string)."""
+    if value is None:
+        return None
+    try:
+        if tp is float:
+            return float(value)
+        if tp is int:
+            if isinstance(value, bool) or float(value) != int(float(value)):
+                raise ValueError
+            return int(float(value))
+        if tp is bool:
+            if not isinstance(value, bool):
+                raise ValueError
+            return value
+        if typing.get_origin(tp) is list:
+            (inner,) = typing.get_args(tp) or (Any,)
+            if not isinstance(value, (list, tuple)):
+                raise ValueError
+            return [_coerce(inner, v, name) for v in value]
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}: expected {getattr(tp, '__name__', tp)}, got {value!r}") from None
+    return value
 
 
 def to_dict(cfg: Any) -> dict[str, Any]:
@@ -367,8 +393,6 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # torch device for the networks (cuda when present and asked)
     checkpoint_every: int = 1  # iterations between checkpoints
-    eval_every: int = 0  # iterations between deterministic evaluations (0: never)
-    eval_configs: int = 512  # configurations per evaluation during training
 
     def validate(self) -> TrainConfig:
         """Raise ConfigError naming the first bad field; return self."""

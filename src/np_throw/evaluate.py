@@ -68,9 +68,9 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
         base.stage_reset(**init)
     td = env.reset()
     n = base.num_envs
+    q0 = base.initial_joints.float()
     config = {
-        "q1": td["critic", "joint_pos"][:, 0], "q2": td["critic", "joint_pos"][:, 1],
-        "q3": td["critic", "joint_pos"][:, 2],
+        "q1": q0[:, 0], "q2": q0[:, 1], "q3": q0[:, 2],
         "r_t": base.targets[:, 0].float(), "z_t": base.targets[:, 1].float(),
     }
     true, seen = base.objects_true, base.objects_observed
@@ -85,12 +85,13 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
             td = actor(td)
             td = env.step(td)
             nxt = td["next"]
-            done = nxt["done"].squeeze(-1) & ~finished
-            for key, val in nxt["outcome"].items():
+            out = nxt.select("done", "outcome", "step_count").cpu()
+            done = out["done"].squeeze(-1) & ~finished
+            for key, val in out["outcome"].items():
                 v = val if val.shape[-1] > 1 else val.squeeze(-1)
                 cur = final.setdefault(key, torch.zeros_like(v))
                 cur[done] = v[done]
-            steps[done] = nxt["step_count"].squeeze(-1)[done]
+            steps[done] = out["step_count"].squeeze(-1)[done]
             finished |= done
             if finished.all():
                 break

@@ -34,7 +34,8 @@ from np_throw.envs import make_env
 from np_throw.modules import make_actor, make_critic
 
 # glibc maps and unmaps big tensors over and over on this machine kind; these made the
-# PPO update 20-35 % faster (REFERENCE.md). They must be set before the process starts.
+# PPO update 20-35 % faster in a measurement on a 2-core machine of this kind. They must be
+# set before the process starts, so main() re-executes itself once with them.
 MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "68719476736", "MALLOC_TOP_PAD_": "1073741824"}
 PROGRESS_COLUMNS = [
     "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
@@ -100,7 +101,7 @@ class Trainer:
 
     def load(self, path: Path) -> None:
         """Restore networks, optimizer, normalization and counters."""
-        ck = torch.load(path, map_location=self.device, weights_only=False)
+        ck = torch.load(path, map_location="cpu", weights_only=False)
         self.actor.load_state_dict(ck["actor"])
         self.critic.load_state_dict(ck["critic"])
         self.optim.load_state_dict(ck["optim"])
@@ -198,7 +199,7 @@ class Trainer:
                 self.wall = now - t_start
                 fps = batch.numel() / (now - t_iter)
                 t_iter = now
-                std = float(self.actor.module[0].module.log_std.exp().mean())
+                std = float(self.actor.module[0].module.log_std.clamp(-5.0, 2.0).exp().mean())
                 row = {"iteration": self.iteration, "frames": self.frames, "wall_time_s": round(self.wall, 2),
                        "frames_per_s": round(fps, 1), **stats, **losses, "lr": self.lr, "action_std": std}
                 self.append_progress(row)

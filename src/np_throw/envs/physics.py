@@ -1,7 +1,7 @@
 """Batched physics: ``mujoco.batch.Batch`` over the throwing model, with per-sim objects.
 
 Static and dynamic friction: MuJoCo has one coefficient per contact, so every
-``sim.switch_period`` (2 ms) each simulation's object friction is set to ``mu_s`` while the
+``sim.switch_period`` (10 ms) each simulation's object friction is set to ``mu_s`` while the
 object sticks to the tray (tangential contact speed below ``sim.slip_speed``) and to
 ``mu_k`` while it slides. Contacts take the object's coefficient (its geom has the higher priority).
 
@@ -32,7 +32,7 @@ from np_throw.envs.model import (
     object_inertia,
 )
 
-OBJECT_FIELDS = ("mass", "width", "height", "mu_s", "mu_k")
+MAX_PENETRATION = 0.02  # m
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
 RECORD = ("qpos", "qvel", "sensordata")
 
@@ -137,8 +137,9 @@ class BatchSim:
         b.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
         tray = np.array(b.sensordata[ids][:, self.idx.sensors["tray_pos"]])
         pitch = q0.sum(axis=1)
-        self.qpos[ids, self.idx.obj_qpos[0]] = tray[:, 0]
-        self.qpos[ids, self.idx.obj_qpos[1]] = tray[:, 2] + self.half_height[ids]
+        # centre half a height along the tray normal (sin, cos of the pitch in x, z)
+        self.qpos[ids, self.idx.obj_qpos[0]] = tray[:, 0] + self.half_height[ids] * np.sin(pitch)
+        self.qpos[ids, self.idx.obj_qpos[1]] = tray[:, 2] + self.half_height[ids] * np.cos(pitch)
         self.qpos[ids, self.idx.obj_qpos[2]] = pitch
         self.qvel[ids] = 0.0
         self.ctrl[ids] = self.kp * q0
@@ -161,7 +162,9 @@ class BatchSim:
         hw, hh = self.half_width[extra], self.half_height[extra]
         low = hw * np.abs(np.sin(phi)) + hh * np.abs(np.cos(phi))
         over = np.abs(rel[..., 0]) < self.cfg.tray.size[0] / 2 + hw
-        return found | ((rel[..., 2] - low < self.cfg.sim.contact_gap) & over)
+        gap = rel[..., 2] - low
+        # below the tray plane by more than a soft-contact penetration is not "on" it
+        return found | ((gap < self.cfg.sim.contact_gap) & (gap > -MAX_PENETRATION) & over)
 
     # ------------------------------------------------------------ step
 

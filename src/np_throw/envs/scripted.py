@@ -63,8 +63,8 @@ def run_profile(env: EnvBase, segments: torch.Tensor, steps: int, **init: torch.
     early = torch.zeros(n, dtype=torch.bool)
     ended = torch.zeros(n, dtype=torch.bool)
     for k in range(steps):
-        td["action"] = segment_action(k, segments, td["policy", "qd"], td["policy", "qdd"],
-                                      base.cfg.robot.jerk_limit).float()
+        x = td["integrator", "x"]  # raw state (the policy keys may be normalized or stacked)
+        td["action"] = segment_action(k, segments, x[:, 1], x[:, 2], base.cfg.robot.jerk_limit).float()
         td = env.step(td)
         nxt = td["next"]
         term = nxt["terminated"].squeeze(-1) & ~ended

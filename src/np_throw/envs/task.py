@@ -171,6 +171,8 @@ def update_outcome(out: Outcome, *, obj_xz: torch.Tensor, obj_vxz: torch.Tensor,
     # release: the last tray-contact -> no-contact transition before crossing
     c = torch.cat([prev_contact[:, None], contact], dim=1)
     rel = c[:, :-1] & ~c[:, 1:]
+    after = torch.arange(s)[None, :] >= k[:, None]
+    rel = rel & ~(new_cross[:, None] & after)  # nothing after this step's crossing counts
     got, kr = last_true(rel)
     upd = got & ~was_crossed
     out.released = out.released | upd

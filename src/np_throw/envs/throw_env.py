@@ -206,6 +206,10 @@ class ThrowEnv(EnvBase):
         qd_ref[..., self.active] = cmd[:, :, 1]
         rec, failed_np = self.sim.step(q_ref.numpy(), qd_ref.numpy())
         failed = torch.from_numpy(failed_np)
+        if failed.any():  # a blown-up simulation's record is not evidence of anything
+            rec.obj_pos[failed_np] = np.nan_to_num(rec.obj_pos[failed_np])
+            rec.obj_vel[failed_np] = 0.0
+            rec.tray_contact[failed_np] = True
         obj_xz = torch.from_numpy(np.ascontiguousarray(rec.obj_pos[..., :2]))
         obj_vxz = torch.from_numpy(np.ascontiguousarray(rec.obj_vel[..., :2]))
         contact = torch.from_numpy(rec.tray_contact)
@@ -298,6 +302,11 @@ class ThrowEnv(EnvBase):
         return seed
 
     # ------------------------------------------------------------ helpers
+
+    @property
+    def initial_joints(self) -> torch.Tensor:
+        """Current episodes' initial planar joints [N, 3] (rad), as sampled or staged."""
+        return self._hold.clone()
 
     @property
     def targets(self) -> torch.Tensor:

@@ -136,7 +136,7 @@ class JerkIntegrator(Transform):
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         q0 = tensordict_reset.get(self.init_key)[..., self.joint_index].to(torch.float64)
         fresh = torch.stack([q0, torch.zeros_like(q0), torch.zeros_like(q0)], dim=-2)
-        zero_a = torch.zeros(*q0.shape, dtype=tensordict_reset.get(self.init_key).dtype)
+        zero_a = torch.zeros_like(q0, dtype=tensordict_reset.get(self.init_key).dtype)
         mask = tensordict.get("_reset", None) if tensordict is not None else None
         old = tensordict.get(STATE_KEY, None) if tensordict is not None else None
         last = tensordict.get(RAW_ACTION_KEY, None) if tensordict is not None else None
