@@ -300,3 +300,15 @@ def test_config_from_yaml_path(tmp_path) -> None:
 def test_paper_yaml_equals_config_defaults() -> None:
     """configs/paper.yaml and the dataclass defaults tell the same story."""
     assert load_env_config(None) == EnvConfig()
+
+
+def test_yaml_scalars_are_coerced_and_checked() -> None:
+    from np_throw.config import load_config
+
+    cfg = load_config(None, ["train.lr=3e-4", "train.num_envs=64", "env.sim.timestep=1e-3"])
+    assert cfg.train.lr == pytest.approx(3e-4) and isinstance(cfg.train.lr, float)
+    assert cfg.env.sim.timestep == pytest.approx(1e-3)
+    with pytest.raises(ConfigError, match="train.num_envs"):
+        load_config(None, ["train.num_envs=1.5"])
+    with pytest.raises(ConfigError, match="train.lr"):
+        load_config(None, ["train.lr=fast"])
