@@ -52,6 +52,7 @@ env:
     joint_vel: -100.0
     joint_acc: -0.1
     jerk: -0.01
+    crossing: 0.0            # not in the paper: one-time basket bonus (0: off)
     kernel_a: 4.0
     scale_penalties_by_success: true
   task:

@@ -312,3 +312,17 @@ def test_yaml_scalars_are_coerced_and_checked() -> None:
         load_config(None, ["train.num_envs=1.5"])
     with pytest.raises(ConfigError, match="train.lr"):
         load_config(None, ["train.lr=fast"])
+
+
+def test_crossing_bonus_is_paid_once_on_entering_the_basket() -> None:
+    entered = torch.tensor([True, False])
+    terms = task.reward_terms(live=torch.tensor([True, True]), thrown=torch.tensor([True, True]),
+                              p_obj=torch.zeros(2, 2), v_obj=torch.zeros(2, 2), p_target=torch.ones(2, 2),
+                              qd=torch.zeros(2, 3), qdd=torch.zeros(2, 3), j=torch.zeros(2, 3), radius=0.25,
+                              kernel_a=4.0, entered=entered, cross_err=torch.tensor([0.0, 0.1]))
+    torch.testing.assert_close(terms["crossing"], torch.tensor([1.0, 0.0]))
+    cfg = EnvConfig().reward
+    assert cfg.crossing == 0.0  # the paper's reward by default
+    base = task.total_reward(terms, cfg)
+    cfg.crossing = 50.0
+    torch.testing.assert_close(task.total_reward(terms, cfg) - base, torch.tensor([50.0, 0.0]))

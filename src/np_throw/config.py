@@ -141,6 +141,8 @@ class RewardConfig:
     joint_vel: float = -100.0
     joint_acc: float = -0.1
     jerk: float = -0.01
+    crossing: float = 0.0  # not in the paper: one-time bonus 2 K(|x_c - r_t|; a) when the
+    # object crosses into the basket (0 keeps the paper's reward)
     kernel_a: float = 4.0  # 1/m, success kernel K(r; a) = 1 / (e^{ar} + e^{-ar})
     scale_penalties_by_success: bool = True  # penalties x batch mean of the success term
 

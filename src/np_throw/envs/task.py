@@ -67,11 +67,20 @@ def jerk(j: torch.Tensor) -> torch.Tensor:
     return torch.linalg.vector_norm(j, dim=-1)
 
 
+def crossing(entered: torch.Tensor, cross_err: torch.Tensor, a: float) -> torch.Tensor:
+    """2 K(|x_c - r_t|; a) in the step the object crosses into the basket, else 0."""
+    return entered.float() * 2 * success_kernel(cross_err, a)
+
+
 def reward_terms(*, live: torch.Tensor, thrown: torch.Tensor, p_obj: torch.Tensor, v_obj: torch.Tensor,
                  p_target: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, j: torch.Tensor,
-                 radius: float, kernel_a: float) -> dict[str, torch.Tensor]:
-    """The seven raw terms, keyed as in ``RewardConfig``; each [N]."""
+                 radius: float, kernel_a: float, entered: torch.Tensor | None = None,
+                 cross_err: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """The paper's seven raw terms plus the optional basket bonus, keyed as in
+    ``RewardConfig``; each [N]. ``entered``: the object crossed into the basket this step."""
     dist = position_error(p_obj, p_target)
+    if entered is None or cross_err is None:
+        entered, cross_err = torch.zeros_like(dist, dtype=torch.bool), torch.zeros_like(dist)
     return {
         "live_thrown": live_thrown(live, thrown),
         "position_error": dist,
@@ -80,6 +89,7 @@ def reward_terms(*, live: torch.Tensor, thrown: torch.Tensor, p_obj: torch.Tenso
         "joint_vel": joint_vel(qd, thrown),
         "joint_acc": joint_acc(qdd),
         "jerk": jerk(j),
+        "crossing": crossing(entered, cross_err, kernel_a),
     }
 
 

@@ -34,7 +34,8 @@ OUTCOME_KEYS = {
     "success": 1, "crossed": 1, "cross_x": 1, "error": 1, "min_dist": 1, "released": 1,
     "release_time": 1, "release_vel": 2, "num_releases": 1, "max_ee_speed": 1,
 }
-REWARD_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success", "joint_vel", "joint_acc", "jerk")
+REWARD_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success", "joint_vel", "joint_acc", "jerk",
+                "crossing")
 
 
 class ThrowEnv(EnvBase):
@@ -214,6 +215,7 @@ class ThrowEnv(EnvBase):
         obj_vxz = torch.from_numpy(np.ascontiguousarray(rec.obj_vel[..., :2]))
         contact = torch.from_numpy(rec.tray_contact)
         t0 = self._steps.to(torch.float64) * self.n_sub * self.dt
+        was_success = self._outcome.success.clone()
         z_cross = torch.maximum(self._target[:, 1], 0.5 * torch.hypot(self._obj_true[:, 1], self._obj_true[:, 2]))
         task.update_outcome(
             self._outcome, obj_xz=obj_xz, obj_vxz=obj_vxz, contact=contact, prev_xz=self._prev_xz,
@@ -231,7 +233,8 @@ class ThrowEnv(EnvBase):
         terms = task.reward_terms(
             live=~terminated, thrown=thrown, p_obj=obj_xz[:, -1], v_obj=obj_vxz[:, -1], p_target=self._target,
             qd=last[:, 1], qdd=last[:, 2], j=last[:, 3], radius=self.cfg.task.success_radius,
-            kernel_a=self.cfg.reward.kernel_a,
+            kernel_a=self.cfg.reward.kernel_a, entered=self._outcome.success & ~was_success,
+            cross_err=self._outcome.error,
         )
         reward = task.total_reward(terms, self.cfg.reward)
         if failed.any():
