@@ -45,10 +45,3 @@ def sample_joints(cfg: EnvConfig, n: int, gen: torch.Generator) -> torch.Tensor:
     q1 = uniform([c[0] - hr[0], c[0] + hr[0]], n, gen)
     q3 = uniform([c[1] - hr[1], c[1] + hr[1]], n, gen)
     return torch.stack([q1, -(q1 + q3), q3], dim=-1)
-
-
-def level_tray_joints(q1: float, q3: float) -> list[float]:
-    """A level-tray configuration from q1, q3 (rad)."""
-    return [q1, -(q1 + q3), q3]
-
-
