@@ -53,6 +53,8 @@ env:
     joint_acc: -0.1
     jerk: -0.01
     crossing: 0.0            # not in the paper: one-time basket bonus (0: off)
+    landing: 0.0             # not in the paper: one-time bonus at any crossing, wide kernel (0: off)
+    landing_kernel_a: 1.0
     kernel_a: 4.0
     scale_penalties_by_success: true
   task:

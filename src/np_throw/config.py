@@ -143,6 +143,10 @@ class RewardConfig:
     jerk: float = -0.01
     crossing: float = 0.0  # not in the paper: one-time bonus 2 K(|x_c - r_t|; a) when the
     # object crosses into the basket (0 keeps the paper's reward)
+    landing: float = 0.0  # not in the paper: one-time bonus 2 K(|x_c - r_t|; landing_kernel_a) when
+    # the object first crosses the basket height, hit or miss (a wide kernel that pays far misses
+    # for getting closer; 0 keeps the paper's reward)
+    landing_kernel_a: float = 1.0  # 1/m
     kernel_a: float = 4.0  # 1/m, success kernel K(r; a) = 1 / (e^{ar} + e^{-ar})
     scale_penalties_by_success: bool = True  # penalties x batch mean of the success term
 
@@ -251,6 +255,7 @@ def validate_env_config(cfg: EnvConfig) -> None:
            f"must be jerk, acceleration or velocity, got {k.action_type!r}")
     _check(k.obs_history >= 1, "task.obs_history", f"must be >= 1, got {k.obs_history}")
     _check(cfg.reward.kernel_a > 0, "reward.kernel_a", "must be > 0")
+    _check(cfg.reward.landing_kernel_a > 0, "reward.landing_kernel_a", "must be > 0")
 
 
 # ---------------------------------------------------------------- loading

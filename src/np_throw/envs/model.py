@@ -66,8 +66,11 @@ def object_aabb(shape: str, width: np.ndarray, depth: np.ndarray, height: np.nda
     return np.stack([zeros, zeros, zeros, width / 2, d / 2, height / 2], axis=-1)
 
 
-def build_spec(cfg: EnvConfig) -> mujoco.MjSpec:
-    """Stand, floor, UR5e planar chain with PD actuators, tray, planar object, sensors."""
+def build_spec(cfg: EnvConfig, with_object: bool = True) -> mujoco.MjSpec:
+    """Stand, floor, UR5e planar chain with PD actuators, tray, planar object, sensors.
+
+    ``with_object=False`` leaves out the object and the sensors that refer to it (the bare
+    arm used by system identification)."""
     r, t, s = cfg.robot, cfg.tray, cfg.sim
     spec = mujoco.MjSpec()
     spec.modelname = "np_throw"
@@ -167,6 +170,9 @@ def build_spec(cfg: EnvConfig) -> mujoco.MjSpec:
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.forcerange = [-r.torque_limit[i], r.torque_limit[i]]
 
+    if not with_object:
+        frame_sensors(spec, with_object=False)
+        return spec
     # object: planar joints, geometry rewritten per simulation
     o = cfg.object
     w0 = float(np.mean(o.width))
@@ -215,6 +221,13 @@ def build_spec(cfg: EnvConfig) -> mujoco.MjSpec:
     robot_env_sensor("robot_floor_contact", "floor")
     robot_env_sensor("robot_stand_contact", "stand")
 
+    frame_sensors(spec, with_object=True)
+    return spec
+
+
+def frame_sensors(spec: mujoco.MjSpec, with_object: bool) -> None:
+    """Tray (and object-relative) frame sensors, a light and the side camera."""
+
     def frame_sensor(name: str, kind: mujoco.mjtSensor, site: str, ref: str | None = None) -> None:
         sen = spec.add_sensor(name=name, type=kind, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=site)
         if ref is not None:
@@ -225,12 +238,12 @@ def build_spec(cfg: EnvConfig) -> mujoco.MjSpec:
     frame_sensor("tray_quat", mujoco.mjtSensor.mjSENS_FRAMEQUAT, "tray_site")
     frame_sensor("tray_linvel", mujoco.mjtSensor.mjSENS_FRAMELINVEL, "tray_site")
     frame_sensor("tray_angvel", mujoco.mjtSensor.mjSENS_FRAMEANGVEL, "tray_site")
-    frame_sensor("object_rel_pos", mujoco.mjtSensor.mjSENS_FRAMEPOS, "object_site", "tray_site")
-    frame_sensor("object_rel_linvel", mujoco.mjtSensor.mjSENS_FRAMELINVEL, "object_site", "tray_site")
-
+    if with_object:
+        frame_sensor("object_rel_pos", mujoco.mjtSensor.mjSENS_FRAMEPOS, "object_site", "tray_site")
+        frame_sensor("object_rel_linvel", mujoco.mjtSensor.mjSENS_FRAMELINVEL, "object_site", "tray_site")
+    world = spec.worldbody
     world.add_light(name="light", pos=[1.5, -3, 4], dir=[0, 0.6, -0.8])
     world.add_camera(name="side", pos=[1.6, -5.0, 1.2], xyaxes=[1, 0, 0, 0, 0.2, 1])
-    return spec
 
 
 @dataclass
@@ -270,6 +283,6 @@ class ModelIndex:
         )
 
 
-def build_model(cfg: EnvConfig) -> mujoco.MjModel:
+def build_model(cfg: EnvConfig, with_object: bool = True) -> mujoco.MjModel:
     """Compile the spec of ``cfg``."""
-    return build_spec(cfg).compile()
+    return build_spec(cfg, with_object).compile()

@@ -75,12 +75,16 @@ def crossing(entered: torch.Tensor, cross_err: torch.Tensor, a: float) -> torch.
 def reward_terms(*, live: torch.Tensor, thrown: torch.Tensor, p_obj: torch.Tensor, v_obj: torch.Tensor,
                  p_target: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, j: torch.Tensor,
                  radius: float, kernel_a: float, entered: torch.Tensor | None = None,
-                 cross_err: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-    """The paper's seven raw terms plus the optional basket bonus, keyed as in
-    ``RewardConfig``; each [N]. ``entered``: the object crossed into the basket this step."""
+                 cross_err: torch.Tensor | None = None, crossed_now: torch.Tensor | None = None,
+                 landing_kernel_a: float = 1.0) -> dict[str, torch.Tensor]:
+    """The paper's seven raw terms plus the optional one-time bonuses, keyed as in
+    ``RewardConfig``; each [N]. ``entered``: the object crossed into the basket this step;
+    ``crossed_now``: it crossed the basket height this step, anywhere."""
     dist = position_error(p_obj, p_target)
     if entered is None or cross_err is None:
         entered, cross_err = torch.zeros_like(dist, dtype=torch.bool), torch.zeros_like(dist)
+    if crossed_now is None:
+        crossed_now = torch.zeros_like(dist, dtype=torch.bool)
     return {
         "live_thrown": live_thrown(live, thrown),
         "position_error": dist,
@@ -90,6 +94,7 @@ def reward_terms(*, live: torch.Tensor, thrown: torch.Tensor, p_obj: torch.Tenso
         "joint_acc": joint_acc(qdd),
         "jerk": jerk(j),
         "crossing": crossing(entered, cross_err, kernel_a),
+        "landing": crossing(crossed_now, cross_err, landing_kernel_a),
     }
 
 

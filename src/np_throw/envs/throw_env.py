@@ -35,7 +35,7 @@ OUTCOME_KEYS = {
     "release_time": 1, "release_vel": 2, "num_releases": 1, "max_ee_speed": 1,
 }
 REWARD_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success", "joint_vel", "joint_acc", "jerk",
-                "crossing")
+                "crossing", "landing")
 
 
 class ThrowEnv(EnvBase):
@@ -216,6 +216,7 @@ class ThrowEnv(EnvBase):
         contact = torch.from_numpy(rec.tray_contact)
         t0 = self._steps.to(torch.float64) * self.n_sub * self.dt
         was_success = self._outcome.success.clone()
+        was_crossed = self._outcome.crossed.clone()
         z_cross = torch.maximum(self._target[:, 1], 0.5 * torch.hypot(self._obj_true[:, 1], self._obj_true[:, 2]))
         task.update_outcome(
             self._outcome, obj_xz=obj_xz, obj_vxz=obj_vxz, contact=contact, prev_xz=self._prev_xz,
@@ -234,7 +235,8 @@ class ThrowEnv(EnvBase):
             live=~terminated, thrown=thrown, p_obj=obj_xz[:, -1], v_obj=obj_vxz[:, -1], p_target=self._target,
             qd=last[:, 1], qdd=last[:, 2], j=last[:, 3], radius=self.cfg.task.success_radius,
             kernel_a=self.cfg.reward.kernel_a, entered=self._outcome.success & ~was_success,
-            cross_err=self._outcome.error,
+            cross_err=self._outcome.error, crossed_now=self._outcome.crossed & ~was_crossed,
+            landing_kernel_a=self.cfg.reward.landing_kernel_a,
         )
         reward = task.total_reward(terms, self.cfg.reward)
         if failed.any():
