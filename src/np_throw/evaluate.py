@@ -61,8 +61,13 @@ class Policy:
         return env, actor
 
 
-def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = None) -> pd.DataFrame:
-    """One deterministic episode per env; returns its configuration and outcome per row."""
+def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = None,
+                 actions: list[torch.Tensor] | None = None) -> pd.DataFrame:
+    """One deterministic episode per env; returns its configuration and outcome per row.
+
+    ``actions``: when a list, each step's action [N, J] is appended to it and the whole
+    horizon runs (planning needs the full command), the outcome still frozen at each episode's end.
+    """
     base = env.base_env
     if init:
         base.stage_reset(**init)
@@ -83,6 +88,8 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(base.cfg.task.horizon):
             td = actor(td)
+            if actions is not None:
+                actions.append(td["action"].detach().cpu().clone())
             td = env.step(td)
             nxt = td["next"]
             out = nxt.select("done", "outcome", "step_count").cpu()
@@ -93,7 +100,7 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
                 cur[done] = v[done]
             steps[done] = out["step_count"].squeeze(-1)[done]
             finished |= done
-            if finished.all():
+            if finished.all() and actions is None:
                 break
             td = nxt
     rows = {k: v.numpy() for k, v in config.items()}
