@@ -83,6 +83,8 @@ class RobotConfig:
     qdd_limit: float = 40.0  # rad/s^2
     jerk_limit: float = 150.0  # rad/s^3; the action [-1, 1] is scaled by this
     home: list[float] = field(default_factory=lambda: [-math.pi / 4, math.pi / 2, -math.pi / 4])
+    effects: list[dict] = field(default_factory=list)  # model effects found by system identification,
+    # applied in order: [{name: delay, params: {delay: 0.02}}, ...] (np_throw.sysid.effects)
 
 
 @dataclass
@@ -230,6 +232,12 @@ def validate_env_config(cfg: EnvConfig) -> None:
     for name in ("qd_limit", "qdd_limit", "jerk_limit", "stand_height", "upper_arm", "forearm"):
         _check(getattr(r, name) > 0, f"robot.{name}", f"must be > 0, got {getattr(r, name)}")
     _check(r.armature >= 0, "robot.armature", "must be >= 0")
+    from np_throw.sysid.effects import parse_effects  # here: the effect library imports nothing of ours
+
+    try:
+        parse_effects(r.effects, len(PLANAR_JOINTS))
+    except ValueError as err:
+        raise ConfigError(f"robot.effects: {err}") from None
     _check(len(t.size) == 3 and all(v > 0 for v in t.size), "tray.size", f"needs 3 positive values, got {t.size}")
     _check(t.mass > 0, "tray.mass", f"must be > 0, got {t.mass}")
     _check(o.shape in ("box", "cylinder"), "object.shape", f"must be box or cylinder, got {o.shape!r}")
@@ -417,17 +425,90 @@ class TrainConfig:
         return self
 
 
+# ---------------------------------------------------------------- system identification
+
+
+@dataclass
+class ExciteConfig:
+    """Minimum-jerk cyclic excitation trajectories (``python -m np_throw.sysid excite``)."""
+
+    num_trajectories: int = 13
+    duration: float = 3.2  # s per trajectory
+    rate: float = 500.0  # Hz, the command stream sent to the robot
+    amplitude: list[float] = _range(0.1, 0.7)  # rad, swing of one segment away from the centre
+    segment_time: list[float] = _range(0.15, 1.0)  # s, one rest-to-rest segment (half a cycle)
+    centre_spread: float = 0.25  # rad, each joint's centre = home + U(-spread, spread)
+    limit_fraction: float = 0.9  # segments are slowed to stay within this fraction of the
+    # robot's velocity / acceleration limits and of jerk_limit
+    jerk_limit: float = 1000.0  # rad/s^3; higher than the policy's 150 so identification also
+    # covers the accelerations of a throw
+    seed: int = 0
+
+
+@dataclass
+class SyntheticConfig:
+    """How ``excite --simulate`` turns command streams into "measured" hardware-layout logs."""
+
+    log_rate: float = 20.0  # Hz
+    jitter: float = 0.003  # s, uniform timestamp jitter
+    noise_q: float = 5e-5  # rad, Gaussian position noise
+    noise_qd: float = 1e-3  # rad/s, Gaussian velocity noise
+    seed: int = 0
+
+
+@dataclass
+class SysidConfig:
+    """Identification and diagnosis settings (``python -m np_throw.sysid``)."""
+
+    pos_scale: float = 1e-3  # rad; residuals are (sim - measured) / scale, position and velocity
+    vel_scale: float = 1e-2  # rad/s
+    holdout: float = 0.3  # fraction of trajectories held out for scoring (at least one)
+    min_improvement: float = 0.1  # a candidate must shrink the held-out gap by this fraction
+    bic_threshold: float = 10.0  # ... and lower the BIC of the training fit by this much
+    max_rounds: int = 3  # effects stack: each round runs on the model augmented so far
+    scan_points: int = 9  # coarse scan of each candidate before the least-squares refinement
+    max_iter: int = 25  # least-squares iterations
+    window: float = 0.4  # s, time windows of the "where" report
+    gain_samples: int = 128  # fit: random (stiffness, damping) sets tried in parallel
+    gain_factor: float = 3.0  # fit: search stiffness and damping within [1/f, f] x the start
+    seed: int = 0
+    excite: ExciteConfig = field(default_factory=ExciteConfig)
+    synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
+
+    def validate(self) -> SysidConfig:
+        """Raise ConfigError naming the first bad field; return self."""
+        for name in ("pos_scale", "vel_scale", "window", "gain_factor"):
+            _check(getattr(self, name) > 0, f"sysid.{name}", f"must be > 0, got {getattr(self, name)}")
+        _check(0 < self.holdout < 1, "sysid.holdout", f"must be in (0, 1), got {self.holdout}")
+        _check(self.gain_factor > 1, "sysid.gain_factor", f"must be > 1, got {self.gain_factor}")
+        for name in ("max_rounds", "scan_points", "max_iter", "gain_samples"):
+            _check(int(getattr(self, name)) >= 1, f"sysid.{name}", "must be >= 1")
+        e = self.excite
+        _check(e.num_trajectories >= 1 and e.duration > 0 and e.rate > 0, "sysid.excite",
+               "num_trajectories, duration and rate must be positive")
+        _check_range(e, "sysid.excite", "amplitude", lo=0.0)
+        _check_range(e, "sysid.excite", "segment_time", lo=1e-3)
+        _check(0 < e.limit_fraction <= 1, "sysid.excite.limit_fraction", "must be in (0, 1]")
+        y = self.synthetic
+        _check(y.log_rate > 0 and y.jitter >= 0 and y.noise_q >= 0 and y.noise_qd >= 0, "sysid.synthetic",
+               "log_rate must be > 0; jitter and noise >= 0")
+        _check(y.jitter < 0.5 / y.log_rate, "sysid.synthetic.jitter", "must be below half the log period")
+        return self
+
+
 @dataclass
 class Config:
-    """A whole run: the environment and the trainer."""
+    """A whole run: the environment, the trainer and system identification."""
 
     env: EnvConfig = field(default_factory=EnvConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    sysid: SysidConfig = field(default_factory=SysidConfig)
 
     def validate(self) -> Config:
-        """Validate both sections."""
+        """Validate all sections."""
         self.env.validate()
         self.train.validate()
+        self.sysid.validate()
         return self
 
 
@@ -437,3 +518,104 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     data = read_yaml(CONFIG_DIR / "paper.yaml" if path is None else path)
     data = apply_overrides(dict(data), list(overrides or []))
     return from_dict(Config, data).validate()
+
+
+# ---------------------------------------------------------------- planning, safety, deployment
+
+
+@dataclass
+class SafetyConfig:
+    """Limits the safety gate checks before a trajectory is exported (UR joint order); the
+    joint limits default to the UR5e values of RobotConfig."""
+
+    q_limit: list[float] = field(default_factory=lambda: [2 * math.pi] * 6)  # rad, |q| per UR joint
+    qd_limit: float = field(default_factory=lambda: RobotConfig().qd_limit)  # rad/s, every joint
+    qdd_limit: float = field(default_factory=lambda: RobotConfig().qdd_limit)  # rad/s^2, every joint
+    ee_speed_limit: float = 5.0  # m/s, tray-site speed (commanded and simulated)
+    min_clearance: float = 0.0  # m, least distance of tray, object and arm to the stand and floor
+    require_success: bool = True  # refuse throws not predicted to succeed (plan --force lifts it)
+    tolerance: float = 1e-6  # relative slack on the joint limits (the integrator clips at them)
+
+    def validate(self) -> SafetyConfig:
+        """Raise ConfigError naming the first bad field; return self."""
+        _check(len(self.q_limit) == 6 and all(v > 0 for v in self.q_limit), "plan.safety.q_limit",
+               f"needs 6 positive values (UR joints), got {self.q_limit}")
+        for name in ("qd_limit", "qdd_limit", "ee_speed_limit"):
+            _check(getattr(self, name) > 0, f"plan.safety.{name}", f"must be > 0, got {getattr(self, name)}")
+        _check(self.tolerance >= 0, "plan.safety.tolerance", f"must be >= 0, got {self.tolerance}")
+        return self
+
+
+@dataclass
+class PlanConfig:
+    """``python -m np_throw.plan``: candidates, the robot stream and the sim -> UR joint map."""
+
+    candidates: int = 64  # random level-tray initial configurations tried (paper: 64)
+    seed: int = 0  # seed of the candidates' draw
+    rate: float = 500.0  # Hz, exported command stream (UR5e RTDE maximum)
+    sim_timestep: float | None = 0.001  # s, physics step of the predicted throw (None: the checkpoint's)
+    motion_threshold: float = 1e-3  # rad/s; the throw time runs from the first commanded joint speed
+    # above this to the release
+    brake_omega: float = 8.0  # 1/s, braking law j = -(2 w qdd + w^2 qd) after the policy's steps
+    brake_time: float = 2.0  # s, longest braking tail
+    rest_speed: float = 1e-3  # rad/s, braking ends when every joint is slower than this
+    # UR joint angle = sim angle + ur_offset for shoulder_lift, elbow, wrist_1; base pan, wrist_2 and
+    # wrist_3 are held at ur_held. The defaults put a real UR5e's wrist where the planar model has it
+    # (wrist_2 on the tray-normal side of wrist_1): see docs/planning.md.
+    ur_offset: list[float] = field(default_factory=lambda: [0.0, 0.0, math.pi])  # rad
+    ur_held: list[float] = field(default_factory=lambda: [0.0, -math.pi / 2, math.pi])  # rad
+    clearance_pairs: list[str] = field(default_factory=lambda: [
+        "tray", "object", "upper_arm_geom", "forearm_geom", "wrist_1_geom", "wrist_2_geom"])  # geoms
+    # checked against the stand and the floor (the object against the floor only until release)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+
+    def validate(self) -> PlanConfig:
+        """Raise ConfigError naming the first bad field; return self."""
+        _check(self.candidates >= 1, "plan.candidates", f"must be >= 1, got {self.candidates}")
+        _check(self.rate > 0, "plan.rate", f"must be > 0, got {self.rate}")
+        _check(self.sim_timestep is None or self.sim_timestep > 0, "plan.sim_timestep",
+               f"must be > 0 or null, got {self.sim_timestep}")
+        for name in ("brake_omega", "brake_time", "rest_speed", "motion_threshold"):
+            _check(getattr(self, name) > 0, f"plan.{name}", f"must be > 0, got {getattr(self, name)}")
+        _check(len(self.ur_offset) == 3, "plan.ur_offset", f"needs 3 values, got {self.ur_offset}")
+        _check(len(self.ur_held) == 3, "plan.ur_held", f"needs 3 values, got {self.ur_held}")
+        self.safety.validate()
+        return self
+
+
+@dataclass
+class DeployConfig:
+    """``python -m np_throw.deploy``: streaming a trajectory to a UR with ur_rtde's speedJ."""
+
+    rate: float = 500.0  # Hz, control loop (must equal the trajectory's rate)
+    speedj_acceleration: float = field(default_factory=lambda: RobotConfig().qdd_limit)  # rad/s^2, speedJ
+    start_speed: float = 0.3  # rad/s, moveJ to the start pose
+    start_acceleration: float = 0.5  # rad/s^2, moveJ to the start pose
+    start_tolerance: float = 0.01  # rad, measured start pose vs the trajectory's first sample
+    stop_deceleration: float = 10.0  # rad/s^2, speedStop at the end and on any error
+    max_tracking_error: float = 0.2  # rad, abort when |q_meas - q_cmd| exceeds this on any joint
+    max_late: float = 0.01  # s, abort when a control period starts this late
+    derived_accel_slack: float = 0.01  # relative slack on the acceleration limit when the accelerations
+    # are finite differences of the velocity column (a CSV trajectory: qd sampled from a jerk-limited
+    # stream differs from the integrator's qdd by up to jerk * dt / 2)
+
+    def validate(self) -> DeployConfig:
+        """Raise ConfigError naming the first bad field; return self."""
+        for name in ("rate", "speedj_acceleration", "start_speed", "start_acceleration", "start_tolerance",
+                     "stop_deceleration", "max_tracking_error", "max_late", "derived_accel_slack"):
+            _check(getattr(self, name) > 0, f"deploy.{name}", f"must be > 0, got {getattr(self, name)}")
+        return self
+
+
+def load_section(cls: type, section: str, path: str | Path | None = None,
+                 overrides: list[str] | None = None) -> Any:
+    """Config dataclass ``cls`` from the ``section:`` of a YAML file (None: defaults), with
+    ``section.key=value`` overrides (e.g. ``plan.safety.ee_speed_limit=4.5``)."""
+    data = {} if path is None else dict(read_yaml(path).get(section) or {})
+    items = []
+    for item in overrides or []:
+        key = item.split("=", 1)[0].strip()
+        if not key.startswith(section + "."):
+            raise ConfigError(f"override {item!r}: expected {section}.key=value")
+        items.append(item[len(section) + 1:])
+    return from_dict(cls, apply_overrides(data, items), f"{section}.").validate()

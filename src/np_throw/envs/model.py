@@ -170,6 +170,19 @@ def build_spec(cfg: EnvConfig, with_object: bool = True) -> mujoco.MjSpec:
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.forcerange = [-r.torque_limit[i], r.torque_limit[i]]
 
+    def robot_env_sensor(name: str, env_geom_name: str) -> None:
+        sen = spec.add_sensor(name=name, type=mujoco.mjtSensor.mjSENS_CONTACT)
+        sen.objtype = mujoco.mjtObj.mjOBJ_XBODY  # subtree of the upper arm: links and tray
+        sen.objname = "upper_arm"
+        sen.reftype = mujoco.mjtObj.mjOBJ_GEOM
+        sen.refname = env_geom_name
+        sen.intprm[0] = CONTACT_FOUND
+        sen.intprm[1] = REDUCE_NETFORCE
+        sen.intprm[2] = 1
+
+    robot_env_sensor("robot_floor_contact", "floor")
+    robot_env_sensor("robot_stand_contact", "stand")
+
     if not with_object:
         frame_sensors(spec, with_object=False)
         return spec
@@ -208,18 +221,6 @@ def build_spec(cfg: EnvConfig, with_object: bool = True) -> mujoco.MjSpec:
     contact_sensor("floor_contact", "floor", CONTACT_FOUND)
     contact_sensor("stand_contact", "stand", CONTACT_FOUND)
 
-    def robot_env_sensor(name: str, env_geom_name: str) -> None:
-        sen = spec.add_sensor(name=name, type=mujoco.mjtSensor.mjSENS_CONTACT)
-        sen.objtype = mujoco.mjtObj.mjOBJ_XBODY  # subtree of the upper arm: links and tray
-        sen.objname = "upper_arm"
-        sen.reftype = mujoco.mjtObj.mjOBJ_GEOM
-        sen.refname = env_geom_name
-        sen.intprm[0] = CONTACT_FOUND
-        sen.intprm[1] = REDUCE_NETFORCE
-        sen.intprm[2] = 1
-
-    robot_env_sensor("robot_floor_contact", "floor")
-    robot_env_sensor("robot_stand_contact", "stand")
 
     frame_sensors(spec, with_object=True)
     return spec

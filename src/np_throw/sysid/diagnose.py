@@ -1,0 +1,193 @@
+"""Find, name and fix the effect the arm model is missing (``python -m np_throw.sysid diagnose``).
+
+1. Where: residuals per joint, time window and operating condition (``where.py``).
+2. Candidates: every effect of the library not yet in the model (``effects.py``).
+3. Naming: each candidate is fitted on the training trajectories and scored on held-out
+   ones (split by trajectory) and by the BIC of the training fit. The best candidate is
+   named only when it is significant: it shrinks the held-out gap by ``min_improvement``,
+   improves most held-out trajectories, and lowers the BIC by ``bic_threshold``. Otherwise
+   no missing effect is reported. Effects stack: the next round runs on the augmented model.
+4. Fix and show: the augmented model as an env config (``model.yaml``), ``report.json``,
+   plots before / after.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+from tqdm import tqdm
+
+from np_throw.config import PLANAR_JOINTS, Config, to_dict
+from np_throw.sysid.arm import ArmSim, EffectList
+from np_throw.sysid.dataset import Dataset
+from np_throw.sysid.effects import EFFECTS, effects_to_config, parse_effects
+from np_throw.sysid.fitting import Fit, Gap, bic, fit_effect, gap
+from np_throw.sysid.logs import RobotLog
+from np_throw.sysid.where import where
+
+
+@dataclass
+class Round:
+    """One naming round: every candidate's score and the winner (or None)."""
+
+    ranking: list[dict]
+    winner: Fit | None
+    gap_before: Gap
+    gap_after: Gap
+
+
+@dataclass
+class Diagnosis:
+    """Everything ``diagnose`` found."""
+
+    rounds: list[Round]
+    base: EffectList
+    found: EffectList
+    train: list[str]
+    test: list[str]
+    where_before: dict
+    where_after: dict
+    gap_before: Gap
+    gap_after: Gap
+    sims: dict = field(default_factory=dict)  # before / after simulated q, qd on all logs
+
+
+def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
+    """Trajectory indices for training and held-out scoring (at least one of each)."""
+    if n < 2:
+        raise ValueError(f"diagnose needs at least 2 trajectories (one to fit, one to score), got {n}")
+    order = np.random.default_rng(seed).permutation(n)
+    n_test = min(max(1, int(round(holdout * n))), n - 1)
+    return sorted(order[n_test:].tolist()), sorted(order[:n_test].tolist())
+
+
+def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True) -> Diagnosis:
+    """Run the rounds of naming on ``logs`` with the arm model of ``cfg.env``."""
+    sc = cfg.sysid
+    sim = ArmSim(cfg.env)
+    ds = Dataset.of(logs, sim.dt)
+    tr_idx, te_idx = split(len(ds), sc.holdout, sc.seed)
+    train, test = ds.subset(tr_idx), ds.subset(te_idx)
+    base = parse_effects(cfg.env.robot.effects, len(PLANAR_JOINTS))
+    model: EffectList = list(base)
+    rounds: list[Round] = []
+    bar = tqdm(total=sc.max_rounds * len(EFFECTS), desc="diagnose", disable=not progress, leave=False)
+    for _ in range(sc.max_rounds):
+        g0, _, _ = gap(test, sim, model, sc)
+        r0 = _train_residual_rss(train, sim, model, sc)
+        ranking, fits = [], []
+        names_in = {e.name for e, _ in model}
+        for name, cls in EFFECTS.items():
+            bar.update(1)
+            if name in names_in:
+                continue
+            f = fit_effect(train, sim, model, cls(), sc)
+            g1, _, _ = gap(test, sim, model + [(f.effect, f.params)], sc)
+            d_bic = f.bic - bic(r0, f.m, 0)
+            improved = float(np.mean(g1.per_log < g0.per_log))
+            rel = 1.0 - g1.combined / g0.combined if g0.combined > 0 else 0.0
+            significant = rel >= sc.min_improvement and improved > 0.5 and d_bic <= -sc.bic_threshold
+            ranking.append({
+                "effect": name, "params": f.effect.to_dict(f.params, 3),
+                "ci95": f.effect.to_dict(f.ci, 3), "heldout_gap": g1.as_dict(),
+                "heldout_improvement": rel, "heldout_logs_improved": improved, "delta_bic": float(d_bic),
+                "significant": bool(significant),
+            })
+            fits.append(f)
+        order = sorted(range(len(ranking)), key=lambda i: ranking[i]["heldout_gap"]["combined"])
+        ranking = [ranking[i] for i in order]
+        fits = [fits[i] for i in order]
+        winner = next((f for f, r in zip(fits, ranking, strict=True) if r["significant"]), None)
+        g_after = gap(test, sim, model + [(winner.effect, winner.params)], sc)[0] if winner else g0
+        rounds.append(Round(ranking, winner, g0, g_after))
+        if winner is None:
+            break
+        model.append((winner.effect, winner.params))
+    bar.close()
+    gb, qb, qdb = gap(test, sim, base, sc)
+    ga, qa, qda = gap(test, sim, model, sc)
+    _, qb_all, qdb_all = gap(ds, sim, base, sc)
+    _, qa_all, qda_all = gap(ds, sim, model, sc)
+    return Diagnosis(rounds, base, model[len(base):], [ds.logs[i].name for i in tr_idx],
+                     [ds.logs[i].name for i in te_idx], where(ds, qb_all, qdb_all, sc),
+                     where(ds, qa_all, qda_all, sc), gb, ga,
+                     sims={"ds": ds, "before": (qb_all, qdb_all), "after": (qa_all, qda_all), "test": te_idx})
+
+
+def _train_residual_rss(ds: Dataset, sim: ArmSim, model: EffectList, sc) -> float:
+    q, qd = ds.simulate(sim, [(e, np.asarray(p)[None]) for e, p in model], 1)
+    r = ds.residual_vector(q, qd, sc.pos_scale, sc.vel_scale)[:, 0]
+    return float(r @ r)
+
+
+def augmented_config(cfg: Config, d: Diagnosis) -> dict:
+    """The config dict of the augmented model (``model.yaml``): ``cfg`` with the found effects."""
+    data = to_dict(copy.deepcopy(cfg))
+    data["env"]["robot"]["effects"] = effects_to_config(d.base + d.found, len(PLANAR_JOINTS))
+    return data
+
+
+def report(d: Diagnosis) -> dict:
+    """``report.json``: effect, params with intervals, ranking, gaps, where."""
+    named = [r.winner for r in d.rounds if r.winner is not None]
+    first = named[0] if named else None
+    return {
+        "effect": first.effect.name if first else None,
+        "params": ({"values": first.effect.to_dict(first.params, 3), "ci95": first.effect.to_dict(first.ci, 3)}
+                   if first else {}),
+        "effects": [{"effect": f.effect.name, "params": f.effect.to_dict(f.params, 3),
+                     "ci95": f.effect.to_dict(f.ci, 3)} for f in named],
+        "ranking": d.rounds[0].ranking if d.rounds else [],
+        "rounds": [{"ranking": r.ranking, "winner": r.winner.effect.name if r.winner else None,
+                    "gap_before": r.gap_before.as_dict(), "gap_after": r.gap_after.as_dict()} for r in d.rounds],
+        "gap_before": d.gap_before.as_dict(),
+        "gap_after": d.gap_after.as_dict(),
+        "gap_reduction": 1.0 - d.gap_after.combined / d.gap_before.combined if d.gap_before.combined > 0 else 0.0,
+        "where": d.where_before,
+        "where_after": d.where_after,
+        "train_logs": d.train,
+        "heldout_logs": d.test,
+    }
+
+
+def summary_text(rep: dict) -> str:
+    """A few lines for a human."""
+    b, a = rep["gap_before"], rep["gap_after"]
+    lines = [f"where: {rep['where']['summary']}"]
+    if rep["effects"]:
+        for e in rep["effects"]:
+            vals = ", ".join(f"{k}={_fmt(v)} +- {_fmt(e['ci95'][k])}" for k, v in e["params"].items())
+            lines.append(f"missing effect: {e['effect']} ({vals})")
+    else:
+        lines.append("no missing effect found: no candidate shrinks the held-out gap significantly")
+    lines.append(f"held-out gap: position {b['pos_rms_rad']:.2e} -> {a['pos_rms_rad']:.2e} rad, velocity "
+                 f"{b['vel_rms_rad_s']:.2e} -> {a['vel_rms_rad_s']:.2e} rad/s "
+                 f"({100 * rep['gap_reduction']:.0f} % smaller)")
+    return "\n".join(lines)
+
+
+def _fmt(v: float | list[float]) -> str:
+    return "[" + ", ".join(f"{x:.4g}" for x in v) + "]" if isinstance(v, list) else f"{v:.4g}"
+
+
+def write_outputs(d: Diagnosis, cfg: Config, out: str | Path) -> dict:
+    """Write model.yaml, report.json and the plots into ``out``; return the report."""
+    from np_throw.sysid.plots import plot_fit, plot_residuals
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rep = report(d)
+    (out / "report.json").write_text(json.dumps(rep, indent=2))
+    with (out / "model.yaml").open("w") as fh:
+        fh.write("# Augmented model written by np_throw.sysid diagnose; load with --config\n")
+        yaml.safe_dump(augmented_config(cfg, d), fh, sort_keys=False)
+    s = d.sims
+    worst = s["test"][int(np.argmax(d.gap_before.per_log))]
+    plot_fit(s["ds"], s["before"], s["after"], worst, out / "fit_joints.png")
+    plot_residuals(s["ds"], s["before"], s["after"], out / "residuals.png")
+    return rep

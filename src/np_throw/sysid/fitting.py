@@ -1,0 +1,171 @@
+"""Fitting effect parameters to measured logs, and the gap between simulation and data.
+
+The residual is (simulated - measured) / scale for joint positions and velocities at every
+logged sample (``sysid.pos_scale``, ``sysid.vel_scale``). A fit first scans each candidate
+coarsely, all scan points in one batched ``mujoco.batch`` rollout, then refines the best
+point by Levenberg-Marquardt with box bounds (``levenberg_marquardt``): per iteration one
+batched rollout for the finite-difference Jacobian and one that tries several damping
+values at once. (``mujoco.minimize.least_squares`` evaluates one point per call and needed
+5-10x more simulations on these few-parameter problems, whose residuals have small kinks
+from interpolation and saturation.) Confidence
+intervals come from the Gauss-Newton covariance, widened for the residuals' lag-1
+autocorrelation (time series are not independent samples).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from np_throw.config import SysidConfig
+from np_throw.sysid.arm import ArmSim, EffectList
+from np_throw.sysid.dataset import Dataset
+from np_throw.sysid.effects import Effect, Param
+
+Z95 = 1.96
+
+
+@dataclass
+class Fit:
+    """A fitted effect: parameters, 95 % intervals (half widths), training residual statistics."""
+
+    effect: Effect
+    params: np.ndarray
+    ci: np.ndarray
+    rss: float
+    m: int  # residuals
+    bic: float
+
+
+def residuals(ds: Dataset, sim: ArmSim, base: EffectList, effect: Effect | None, x: np.ndarray,
+              cfg: SysidConfig) -> np.ndarray:
+    """Residual matrix [m, P] for parameter columns x [k, P] of ``effect`` on top of ``base``."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x[:, None] if x.ndim == 1 else x
+    num = x.shape[1] if effect is not None else 1
+    effects = [(e, np.asarray(p)[None]) for e, p in base]
+    if effect is not None:
+        effects.append((effect, x.T))
+    q, qd = ds.simulate(sim, effects, num)
+    return ds.residual_vector(q, qd, cfg.pos_scale, cfg.vel_scale)
+
+
+def bic(rss: float, m: int, k: int) -> float:
+    """Bayesian information criterion of a Gaussian fit with k parameters."""
+    return m * np.log(max(rss, 1e-300) / m) + k * np.log(m)
+
+
+def _autocorr_inflation(r: np.ndarray) -> float:
+    r = r - r.mean()
+    denom = float(np.dot(r, r))
+    rho = float(np.dot(r[1:], r[:-1]) / denom) if denom > 0 else 0.0
+    rho = min(max(rho, 0.0), 0.99)
+    return (1 + rho) / (1 - rho)
+
+
+def scan_points(effect: Effect, n_joints: int, count: int) -> np.ndarray:
+    """Coarse scan [k, count + 1]: the null and ``count`` values spread over each parameter's
+    bounds (per-joint parameters take the same value on every joint)."""
+    cols = [effect.null(n_joints)]
+    for a in np.linspace(0.0, 1.0, count):
+        col = []
+        for p in effect.params:
+            v = _spread(p, a)
+            col += [v] * (n_joints if p.per_joint else 1)
+        cols.append(np.array(col))
+    return np.stack(cols, axis=1)
+
+
+def _spread(p: Param, a: float) -> float:
+    if p.lower > 0 and p.upper / p.lower > 20:  # wide positive ranges: log spacing
+        return float(np.exp(np.log(p.lower) + a * (np.log(p.upper) - np.log(p.lower))))
+    return float(p.lower + a * (p.upper - p.lower))
+
+
+def fit_effect(ds: Dataset, sim: ArmSim, base: EffectList, effect: Effect, cfg: SysidConfig,
+               x0: np.ndarray | None = None) -> Fit:
+    """Fit ``effect``'s parameters on ``ds`` with the model ``base`` underneath."""
+    lo, hi = effect.bounds(3)
+    if x0 is None:
+        grid = scan_points(effect, 3, cfg.scan_points)
+        r = residuals(ds, sim, base, effect, grid, cfg)
+        x0 = grid[:, int(np.argmin((r**2).sum(axis=0)))]
+    lo_b, hi_b = np.minimum(lo, effect.null(3)), np.maximum(hi, effect.null(3))
+    x, r, jac = levenberg_marquardt(lambda z: residuals(ds, sim, base, effect, z, cfg), x0, lo_b, hi_b,
+                                    cfg.max_iter)
+    rss, m, k = float(r @ r), r.size, x.size
+    s2 = rss / max(m - k, 1) * _autocorr_inflation(r)
+    try:
+        cov = s2 * np.linalg.pinv(jac.T @ jac)
+        ci = Z95 * np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        ci = np.full(k, np.inf)
+    return Fit(effect, x, ci, rss, m, bic(rss, m, k))
+
+
+def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, lo: np.ndarray,
+                        hi: np.ndarray, max_iter: int, rel_tol: float = 1e-5,
+                        dampings: tuple[float, ...] = (1e-4, 1e-2, 1.0)) -> tuple[np.ndarray, ...]:
+    """Minimize ||fun(x)||^2 within [lo, hi]; ``fun`` maps columns [k, P] to residuals [m, P].
+
+    Works in coordinates scaled to the bounds. Returns x, the residual at x and the
+    Jacobian there (per unit of x)."""
+    span = hi - lo
+    k = len(x0)
+    x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
+    r = fun(x[:, None])[:, 0]
+    cost = float(r @ r)
+    jac = np.zeros((r.size, k))
+    for _ in range(max_iter):
+        h = 1e-3 * span
+        step = np.where(x + h <= hi, h, -h)
+        jac = (fun(x[:, None] + np.diag(step)) - r[:, None]) / step[None]
+        js = jac * span[None]  # Jacobian in scaled coordinates
+        g, hess = js.T @ r, js.T @ js
+        scale = max(float(np.trace(hess)) / k, 1e-12)
+        trials = []
+        for mu in dampings:
+            dz = -np.linalg.solve(hess + mu * scale * np.eye(k), g)
+            trials.append(np.clip(x + dz * span, lo, hi))
+        cols = np.stack(trials, axis=1)
+        rt = fun(cols)
+        costs = (rt**2).sum(axis=0)
+        best = int(np.argmin(costs))
+        if costs[best] >= cost:
+            break
+        moved = np.max(np.abs(cols[:, best] - x) / span)
+        gain = (cost - costs[best]) / max(cost, 1e-300)
+        x, r, cost = cols[:, best], rt[:, best], float(costs[best])
+        if gain < rel_tol or moved < 1e-6:
+            break
+    return x, r, jac
+
+
+@dataclass
+class Gap:
+    """RMS differences between simulation and measurement."""
+
+    pos_rms: float  # rad
+    vel_rms: float  # rad/s
+    combined: float  # RMS of the normalized residual (what the fits minimize)
+    per_log: np.ndarray  # combined, per log
+
+    def as_dict(self) -> dict[str, float]:
+        """JSON form."""
+        return {"pos_rms_rad": self.pos_rms, "vel_rms_rad_s": self.vel_rms, "combined": self.combined}
+
+
+def gap(ds: Dataset, sim: ArmSim, effects: EffectList, cfg: SysidConfig) -> tuple[Gap, np.ndarray, np.ndarray]:
+    """The gap of model ``effects`` on ``ds``, and the simulated q, qd [L, n, 3] at the samples."""
+    q, qd = ds.simulate(sim, [(e, np.asarray(p)[None]) for e, p in effects], 1)
+    q, qd = q[0], qd[0]
+    eq, eqd = ds.errors(q, qd)
+    m = ds.mask
+    per_log = np.sqrt(((eq / cfg.pos_scale) ** 2 + (eqd / cfg.vel_scale) ** 2).sum(axis=(1, 2))
+                      / (2 * 3 * np.maximum(m.sum(axis=1), 1)))
+    comb = float(np.sqrt((((eq[m] / cfg.pos_scale) ** 2).sum() + ((eqd[m] / cfg.vel_scale) ** 2).sum())
+                         / (2 * eq[m].size)))
+    g = Gap(float(np.sqrt((eq[m] ** 2).mean())), float(np.sqrt((eqd[m] ** 2).mean())), comb, per_log)
+    return g, q, qd
