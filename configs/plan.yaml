@@ -21,6 +21,7 @@ plan:
     min_clearance: 0.0      # m, to the stand and the floor
     require_success: true   # plan --force lifts this one
     tolerance: 1.0e-6
+    end_speed: 0.01         # rad/s, the stream must end at rest
 deploy:
   rate: 500.0               # Hz
   speedj_acceleration: 40.0 # rad/s^2
@@ -30,3 +31,4 @@ deploy:
   stop_deceleration: 10.0   # rad/s^2, speedStop
   max_tracking_error: 0.2   # rad
   max_late: 0.01            # s
+  derived_accel_slack: 0.01 # relative, acceleration check of a CSV trajectory (finite differences)

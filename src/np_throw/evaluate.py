@@ -189,6 +189,8 @@ def main(argv: list[str] | None = None) -> None:
     """Command line."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", type=Path, required=True)
+    p.add_argument("--table3", action="store_true",
+                   help="the paper's real-world table in simulation (np_throw.table3); env.* / plan.* overrides")
     p.add_argument("--num-configs", type=int, default=4096)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=None)
@@ -196,6 +198,9 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--batch", type=int, default=1024, help="configurations simulated at once")
     p.add_argument("overrides", nargs="*", help="env.key=value changes to the checkpoint's config")
     args = p.parse_args(argv)
+    if args.table3:
+        _table3(args)
+        return
     try:
         s = evaluate(args.checkpoint, args.num_configs, args.seed, args.out, args.configs, args.batch, args.overrides,
                      progress=sys.stderr.isatty())
@@ -206,6 +211,23 @@ def main(argv: list[str] | None = None) -> None:
           f"release at {s['mean_release_time_s']:.2f} s)")
     if args.out:
         print(f"wrote {args.out / 'summary.json'} and {args.out / 'episodes.csv'}")
+
+
+def _table3(args: argparse.Namespace) -> None:
+    """``--table3``: see np_throw.table3."""
+    from np_throw.config import ConfigError, PlanConfig, load_section
+    from np_throw.plan import PLAN_CONFIG
+    from np_throw.table3 import table3
+
+    try:
+        plan = load_section(PlanConfig, "plan", PLAN_CONFIG, [o for o in args.overrides if o.startswith("plan.")])
+        _, md = table3(args.checkpoint, args.out, plan, [o for o in args.overrides if o.startswith("env.")],
+                       progress=sys.stderr.isatty())
+    except (FileNotFoundError, ValueError, ConfigError) as err:
+        raise SystemExit(f"error: {err}") from err
+    print(md)
+    if args.out:
+        print(f"wrote {args.out / 'table3.csv'} and {args.out / 'table3.md'}")
 
 
 if __name__ == "__main__":

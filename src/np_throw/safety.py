@@ -72,11 +72,14 @@ def _exceed(limit: str, time: np.ndarray, values: np.ndarray, bound: np.ndarray 
 
 
 def check_joints(traj: Trajectory, safety: SafetyConfig) -> list[Violation]:
-    """Joint position, velocity and acceleration limits over the whole stream (UR order)."""
+    """Joint position, velocity and acceleration limits over the whole stream (UR order), and
+    the stream ending at rest (``end_speed``)."""
     t, tol = traj.time, safety.tolerance
+    end = _exceed("joint_velocity", t[-1:], traj.qd[-1:], safety.end_speed, 0.0,
+                  tuple(f"{j} at the end (not at rest)" for j in UR_JOINTS))
     return (_exceed("joint_position", t, traj.q, np.asarray(safety.q_limit), tol, UR_JOINTS)
             + _exceed("joint_velocity", t, traj.qd, safety.qd_limit, tol, UR_JOINTS)
-            + _exceed("joint_acceleration", t, traj.qdd, safety.qdd_limit, tol, UR_JOINTS))
+            + _exceed("joint_acceleration", t, traj.qdd, safety.qdd_limit, tol, UR_JOINTS) + end)
 
 
 def check_ee_speed(time: np.ndarray, speed: np.ndarray, safety: SafetyConfig, source: str) -> list[Violation]:

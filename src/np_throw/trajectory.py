@@ -36,6 +36,7 @@ class Trajectory:
     qd: np.ndarray
     qdd: np.ndarray
     jerk: np.ndarray
+    derived: bool = False  # qdd and jerk are finite differences of qd (read from a CSV)
 
     @property
     def dt(self) -> float:
@@ -109,7 +110,12 @@ def upsample(q0: np.ndarray, actions: np.ndarray, env_cfg: EnvConfig, plan: Plan
         chunks.append(cmd)
         x = cmd[:, -1, :3].float().double()  # the env keeps its command (and so its state) in float32
     chunks += _brake(x, integ, plan)
-    cmd = torch.cat(chunks, 1)[:, ::every].numpy()  # [N, T, 4, J]
+    cmd = torch.cat(chunks, 1)[:, ::every]
+    if float(cmd[:, -1, 1].abs().max()) < plan.rest_speed:  # braked: one more sample exactly at rest
+        rest = torch.zeros_like(cmd[:, -1:])
+        rest[:, :, 0] = cmd[:, -1:, 0]
+        cmd = torch.cat([cmd, rest], 1)
+    cmd = cmd.numpy()  # [N, T, 4, J]; a stream still moving at its end is refused by the safety gate
     full = np.zeros((n, cmd.shape[1], 4, 3))
     full[:, :, 0] = q0[:, None]
     full[..., active] = cmd
@@ -119,7 +125,7 @@ def upsample(q0: np.ndarray, actions: np.ndarray, env_cfg: EnvConfig, plan: Plan
 
 
 def _brake(x: torch.Tensor, integ: JerkIntegrator, plan: PlanConfig) -> list[torch.Tensor]:
-    """Substep commands [N, k, 4, J] that bring states x [N, 3, J] to rest (see ``upsample``)."""
+    """Substep commands [N, 1, 4, J] that bring states x [N, 3, J] (nearly) to rest (see ``upsample``)."""
     out = []
     w = plan.brake_omega
     for _ in range(int(round(plan.brake_time / integ.dt))):
@@ -130,10 +136,6 @@ def _brake(x: torch.Tensor, integ: JerkIntegrator, plan: PlanConfig) -> list[tor
         cmd = integrate(x, u, integ.dt, 1, integ.qd_limit, integ.qdd_limit, "jerk")
         out.append(cmd)
         x = cmd[:, -1, :3]
-    if out:  # the last sample at rest exactly
-        last = torch.cat([x[:, :1], torch.zeros_like(x[:, :1]), torch.zeros_like(x[:, :1]),
-                          torch.zeros_like(x[:, :1])], 1)[:, None]
-        out.append(last)
     return out
 
 
@@ -152,8 +154,9 @@ def write_trajectory(traj: Trajectory, out: str | Path) -> tuple[Path, Path]:
 
 
 def read_trajectory(path: str | Path) -> Trajectory:
-    """A trajectory from ``trajectory.csv`` or ``.npz``; qdd and jerk are finite differences
-    when the file has none (CSV). Errors name the file and what is wrong with it."""
+    """A trajectory from ``trajectory.csv`` or ``.npz``; when the file has no qdd and jerk (CSV)
+    they are forward differences (the acceleration a speedJ stream asks for between samples)
+    and ``derived`` is set. Errors name the file and what is wrong with it."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"trajectory file not found: {path}")
@@ -181,8 +184,9 @@ def read_trajectory(path: str | Path) -> Trajectory:
     step = np.diff(time)
     if (step <= 0).any() or np.ptp(step) > 1e-6 * max(step.mean(), 1e-12) + 1e-9:
         raise ValueError(f"{path}: time must increase at a constant rate")
+    derived = qdd is None
     if qdd is None:
-        qdd = np.gradient(qd, time, axis=0)
+        qdd = np.vstack([np.diff(qd, axis=0) / step[:, None], np.zeros((1, qd.shape[1]))])
     if jerk is None:
-        jerk = np.gradient(qdd, time, axis=0)
-    return Trajectory(time=time, q=q, qd=qd, qdd=qdd, jerk=jerk)
+        jerk = np.vstack([np.diff(qdd, axis=0) / step[:, None], np.zeros((1, qd.shape[1]))])
+    return Trajectory(time=time, q=q, qd=qd, qdd=qdd, jerk=jerk, derived=derived)
