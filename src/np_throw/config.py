@@ -535,6 +535,7 @@ class SafetyConfig:
     min_clearance: float = 0.0  # m, least distance of tray, object and arm to the stand and floor
     require_success: bool = True  # refuse throws not predicted to succeed (plan --force lifts it)
     tolerance: float = 1e-6  # relative slack on the joint limits (the integrator clips at them)
+    end_speed: float = 0.01  # rad/s; the stream must end slower than this on every joint (at rest)
 
     def validate(self) -> SafetyConfig:
         """Raise ConfigError naming the first bad field; return self."""
@@ -543,6 +544,7 @@ class SafetyConfig:
         for name in ("qd_limit", "qdd_limit", "ee_speed_limit"):
             _check(getattr(self, name) > 0, f"plan.safety.{name}", f"must be > 0, got {getattr(self, name)}")
         _check(self.tolerance >= 0, "plan.safety.tolerance", f"must be >= 0, got {self.tolerance}")
+        _check(self.end_speed > 0, "plan.safety.end_speed", f"must be > 0, got {self.end_speed}")
         return self
 
 
