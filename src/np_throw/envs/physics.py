@@ -23,7 +23,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from np_throw.config import EnvConfig
+from np_throw.config import PLANAR_JOINTS, EnvConfig
 from np_throw.envs.model import (
     ModelIndex,
     build_model,
@@ -31,6 +31,7 @@ from np_throw.envs.model import (
     object_geom_size,
     object_inertia,
 )
+from np_throw.sysid.effects import Effect, ModelParams, parse_effects
 
 MAX_PENETRATION = 0.02  # m
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
@@ -70,15 +71,42 @@ class BatchSim:
         self.qpos = b.bind("qpos")
         self.qvel = b.bind("qvel")
         self.ctrl = b.bind("ctrl")
-        self.kp = np.asarray(cfg.robot.stiffness, dtype=np.float64)
-        self.kd = np.asarray(cfg.robot.damping, dtype=np.float64)
         n = self.num_envs
+        self._apply_effects(cfg, n)
         self.mu_s = np.full(n, float(np.mean(cfg.object.mu_s)))
         self.mu_k = np.full(n, float(np.mean(cfg.object.mu_k)))
         self.half_height = np.full(n, float(np.mean(cfg.object.height)) / 2)
         self.half_width = np.full(n, float(np.mean(cfg.object.width)) / 2)
         self._slipping = np.zeros(n, dtype=bool)
         self._warn0 = np.array(b.warning, copy=True)
+
+    def _apply_effects(self, cfg: EnvConfig, n: int) -> None:
+        """Per-sim gains, joint friction and payload, and the command filters, of ``robot.effects``
+        (identified by ``np_throw.sysid``; none by default)."""
+        params = ModelParams.nominal(cfg.robot.stiffness, cfg.robot.damping, n)
+        self._command_effects: list[tuple[Effect, np.ndarray, dict]] = []
+        model_effects = False
+        for eff, p in parse_effects(cfg.robot.effects, len(PLANAR_JOINTS)):
+            p = np.tile(p, (n, 1))
+            if eff.kind == "command":
+                q0 = np.tile(np.asarray(cfg.robot.home, dtype=np.float64), (n, 1))
+                self._command_effects.append((eff, p, eff.init_state(q0, np.zeros_like(q0), p, cfg.sim.timestep)))
+            else:
+                eff.apply(params, p)
+                model_effects = True
+        self.kp, self.kd = params.kp, params.kd
+        if model_effects:
+            b, dof = self.batch, self.idx.arm_dof
+            bias = b.expand("actuator_biasprm")
+            bias[:, :, 1], bias[:, :, 2] = -params.kp, -params.kd
+            b.expand("dof_frictionloss")[:, dof] = params.frictionloss
+            b.expand("dof_damping")[:, dof] = params.damping
+            tray = int(self.model.body("tray").id)
+            m0 = float(self.model.body_mass[tray])
+            m = np.maximum(m0 + params.payload, 1e-3)
+            self._body_mass[:, tray] = m
+            self._body_inertia[:, tray] = self.model.body_inertia[tray] * (m / m0)[:, None]
+            b.set_const(np.arange(n))
 
     # ------------------------------------------------------------ state access
 
@@ -142,7 +170,11 @@ class BatchSim:
         self.qpos[ids, self.idx.obj_qpos[1]] = tray[:, 2] + self.half_height[ids] * np.cos(pitch)
         self.qpos[ids, self.idx.obj_qpos[2]] = pitch
         self.qvel[ids] = 0.0
-        self.ctrl[ids] = self.kp * q0
+        self.ctrl[ids] = self.kp[ids] * q0
+        for eff, p, state in self._command_effects:
+            fresh = eff.init_state(q0, np.zeros_like(q0), p[ids], self.cfg.sim.timestep)
+            for key, value in fresh.items():
+                state[key][ids] = value
         self._slipping[ids] = False
         self._geom_friction[ids, self.idx.obj_geom, 0] = self.mu_s[ids]
         b.forward(ids, stage=mujoco.mjtStage.mjSTAGE_ACC)
@@ -170,7 +202,7 @@ class BatchSim:
 
     def _controls(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> np.ndarray:
         """Controls [N, c, 3] for a chunk of substeps: ctrl = kp q_ref + kd qd_ref."""
-        return self.kp * q_ref + self.kd * qd_ref
+        return self.kp[:, None] * q_ref + self.kd[:, None] * qd_ref
 
     def step(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> tuple[SubstepRecord, np.ndarray]:
         """Track the substep commands [N, n_sub, 3] with the PD actuators.
@@ -182,6 +214,8 @@ class BatchSim:
         errors); their state is left for the caller to reset.
         """
         n, n_sub, _ = q_ref.shape
+        for eff, p, state in self._command_effects:
+            q_ref, qd_ref = eff.filter(q_ref, qd_ref, p, state, self.cfg.sim.timestep)
         per = max(1, int(round(self.cfg.sim.switch_period / self.cfg.sim.timestep)))
         chunk = max(d for d in range(1, min(per, n_sub) + 1) if n_sub % d == 0)
         s = self.idx.sensors

@@ -60,13 +60,14 @@ def cmd_excite(args: argparse.Namespace, cfg: Config) -> None:
           f"{cfg.sysid.excite.rate:g} Hz) to {out}")
     if args.simulate:
         injected = parse_effects(parse_inject(args.inject), len(PLANAR_JOINTS))
+        (out / "logs").mkdir(exist_ok=True)
         logs = simulate_logs(streams, sim, cfg.sysid.synthetic, [(e, p[None]) for e, p in injected],
-                             names=[str(out / f"log_{i:02d}.csv") for i in range(len(streams))])
+                             names=[str(out / "logs" / f"log_{i:02d}.csv") for i in range(len(streams))])
         for log in logs:
             write_hardware_log(log.path, log)
         what = ", ".join(e.name for e, _ in injected) or "no injected effect"
         print(f"simulated them ({what}) and wrote {len(logs)} hardware-layout logs at "
-              f"{cfg.sysid.synthetic.log_rate:g} Hz: {out}/log_XX.csv")
+              f"{cfg.sysid.synthetic.log_rate:g} Hz to {out / 'logs'}")
 
 
 def cmd_fit(args: argparse.Namespace, cfg: Config) -> None:

@@ -47,7 +47,8 @@ class Diagnosis:
 
     rounds: list[Round]
     base: EffectList
-    found: EffectList
+    found: EffectList  # named effects with their final (jointly refitted) parameters
+    found_ci: list[np.ndarray]
     train: list[str]
     test: list[str]
     where_before: dict
@@ -74,20 +75,21 @@ def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True) -> Diagno
     tr_idx, te_idx = split(len(ds), sc.holdout, sc.seed)
     train, test = ds.subset(tr_idx), ds.subset(te_idx)
     base = parse_effects(cfg.env.robot.effects, len(PLANAR_JOINTS))
-    model: EffectList = list(base)
+    found: EffectList = []
+    found_ci: list[np.ndarray] = []
     rounds: list[Round] = []
     bar = tqdm(total=sc.max_rounds * len(EFFECTS), desc="diagnose", disable=not progress, leave=False)
     for _ in range(sc.max_rounds):
-        g0, _, _ = gap(test, sim, model, sc)
-        r0 = _train_residual_rss(train, sim, model, sc)
+        g0, _, _ = gap(test, sim, base + found, sc)
+        r0 = _train_residual_rss(train, sim, base + found, sc)
         ranking, fits = [], []
-        names_in = {e.name for e, _ in model}
+        names_in = {e.name for e, _ in base + found}
         for name, cls in EFFECTS.items():
             bar.update(1)
             if name in names_in:
                 continue
-            f = fit_effect(train, sim, model, cls(), sc)
-            g1, _, _ = gap(test, sim, model + [(f.effect, f.params)], sc)
+            f = fit_effect(train, sim, base, cls(), sc, found)
+            g1, _, _ = gap(test, sim, base + f.found + [(f.effect, f.params)], sc)
             d_bic = f.bic - bic(r0, f.m, 0)
             improved = float(np.mean(g1.per_log < g0.per_log))
             rel = 1.0 - g1.combined / g0.combined if g0.combined > 0 else 0.0
@@ -103,17 +105,19 @@ def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True) -> Diagno
         ranking = [ranking[i] for i in order]
         fits = [fits[i] for i in order]
         winner = next((f for f, r in zip(fits, ranking, strict=True) if r["significant"]), None)
-        g_after = gap(test, sim, model + [(winner.effect, winner.params)], sc)[0] if winner else g0
+        if winner is not None:
+            found = winner.found + [(winner.effect, winner.params)]
+            found_ci = winner.found_ci + [winner.ci]
+        g_after = gap(test, sim, base + found, sc)[0]
         rounds.append(Round(ranking, winner, g0, g_after))
         if winner is None:
             break
-        model.append((winner.effect, winner.params))
     bar.close()
-    gb, qb, qdb = gap(test, sim, base, sc)
-    ga, qa, qda = gap(test, sim, model, sc)
+    gb = gap(test, sim, base, sc)[0]
+    ga = gap(test, sim, base + found, sc)[0]
     _, qb_all, qdb_all = gap(ds, sim, base, sc)
-    _, qa_all, qda_all = gap(ds, sim, model, sc)
-    return Diagnosis(rounds, base, model[len(base):], [ds.logs[i].name for i in tr_idx],
+    _, qa_all, qda_all = gap(ds, sim, base + found, sc)
+    return Diagnosis(rounds, base, found, found_ci, [ds.logs[i].name for i in tr_idx],
                      [ds.logs[i].name for i in te_idx], where(ds, qb_all, qdb_all, sc),
                      where(ds, qa_all, qda_all, sc), gb, ga,
                      sims={"ds": ds, "before": (qb_all, qdb_all), "after": (qa_all, qda_all), "test": te_idx})
@@ -134,14 +138,13 @@ def augmented_config(cfg: Config, d: Diagnosis) -> dict:
 
 def report(d: Diagnosis) -> dict:
     """``report.json``: effect, params with intervals, ranking, gaps, where."""
-    named = [r.winner for r in d.rounds if r.winner is not None]
+    named = [{"effect": e.name, "params": e.to_dict(p, 3), "ci95": e.to_dict(c, 3)}
+             for (e, p), c in zip(d.found, d.found_ci, strict=True)]
     first = named[0] if named else None
     return {
-        "effect": first.effect.name if first else None,
-        "params": ({"values": first.effect.to_dict(first.params, 3), "ci95": first.effect.to_dict(first.ci, 3)}
-                   if first else {}),
-        "effects": [{"effect": f.effect.name, "params": f.effect.to_dict(f.params, 3),
-                     "ci95": f.effect.to_dict(f.ci, 3)} for f in named],
+        "effect": first["effect"] if first else None,
+        "params": {"values": first["params"], "ci95": first["ci95"]} if first else {},
+        "effects": named,
         "ranking": d.rounds[0].ranking if d.rounds else [],
         "rounds": [{"ranking": r.ranking, "winner": r.winner.effect.name if r.winner else None,
                     "gap_before": r.gap_before.as_dict(), "gap_after": r.gap_after.as_dict()} for r in d.rounds],

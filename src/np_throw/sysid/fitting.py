@@ -29,26 +29,32 @@ Z95 = 1.96
 
 @dataclass
 class Fit:
-    """A fitted effect: parameters, 95 % intervals (half widths), training residual statistics."""
+    """A fitted candidate: its parameters and 95 % intervals (half widths), the refitted
+    parameters of the effects found before it, and training residual statistics."""
 
     effect: Effect
     params: np.ndarray
     ci: np.ndarray
+    found: EffectList  # the earlier effects with their parameters refitted jointly
+    found_ci: list[np.ndarray]
     rss: float
     m: int  # residuals
     bic: float
 
 
-def residuals(ds: Dataset, sim: ArmSim, base: EffectList, effect: Effect | None, x: np.ndarray,
+def residuals(ds: Dataset, sim: ArmSim, base: EffectList, free: list[Effect], x: np.ndarray,
               cfg: SysidConfig) -> np.ndarray:
-    """Residual matrix [m, P] for parameter columns x [k, P] of ``effect`` on top of ``base``."""
+    """Residual matrix [m, P] for parameter columns x [k, P] of the ``free`` effects (their
+    parameters stacked in order) on top of the fixed model ``base``."""
     x = np.asarray(x, dtype=np.float64)
     x = x[:, None] if x.ndim == 1 else x
-    num = x.shape[1] if effect is not None else 1
     effects = [(e, np.asarray(p)[None]) for e, p in base]
-    if effect is not None:
-        effects.append((effect, x.T))
-    q, qd = ds.simulate(sim, effects, num)
+    i = 0
+    for eff in free:
+        k = eff.size(3)
+        effects.append((eff, x[i:i + k].T))
+        i += k
+    q, qd = ds.simulate(sim, effects, x.shape[1])
     return ds.residual_vector(q, qd, cfg.pos_scale, cfg.vel_scale)
 
 
@@ -84,25 +90,39 @@ def _spread(p: Param, a: float) -> float:
     return float(p.lower + a * (p.upper - p.lower))
 
 
-def fit_effect(ds: Dataset, sim: ArmSim, base: EffectList, effect: Effect, cfg: SysidConfig,
-               x0: np.ndarray | None = None) -> Fit:
-    """Fit ``effect``'s parameters on ``ds`` with the model ``base`` underneath."""
+def _bounds(effect: Effect) -> tuple[np.ndarray, np.ndarray]:
     lo, hi = effect.bounds(3)
-    if x0 is None:
-        grid = scan_points(effect, 3, cfg.scan_points)
-        r = residuals(ds, sim, base, effect, grid, cfg)
-        x0 = grid[:, int(np.argmin((r**2).sum(axis=0)))]
-    lo_b, hi_b = np.minimum(lo, effect.null(3)), np.maximum(hi, effect.null(3))
-    x, r, jac = levenberg_marquardt(lambda z: residuals(ds, sim, base, effect, z, cfg), x0, lo_b, hi_b,
-                                    cfg.max_iter)
-    rss, m, k = float(r @ r), r.size, x.size
-    s2 = rss / max(m - k, 1) * _autocorr_inflation(r)
+    null = effect.null(3)
+    return np.minimum(lo, null), np.maximum(hi, null)
+
+
+def fit_effect(ds: Dataset, sim: ArmSim, base: EffectList, effect: Effect, cfg: SysidConfig,
+               found: EffectList = ()) -> Fit:
+    """Fit ``effect`` on ``ds``: scan it with the model ``base + found``, then refine it
+    jointly with the parameters of ``found`` (``base`` stays fixed)."""
+    found = list(found)
+    fixed = list(base) + found
+    grid = scan_points(effect, 3, cfg.scan_points)
+    r = residuals(ds, sim, fixed, [effect], grid, cfg)
+    start = grid[:, int(np.argmin((r**2).sum(axis=0)))]
+    free = [e for e, _ in found] + [effect]
+    x0 = np.concatenate([np.asarray(p, dtype=float) for _, p in found] + [start])
+    bounds = [_bounds(e) for e in free]
+    lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
+    x, r, jac = levenberg_marquardt(lambda z: residuals(ds, sim, base, free, z, cfg), x0, lo, hi, cfg.max_iter)
+    rss, m, k = float(r @ r), r.size, effect.size(3)
+    s2 = rss / max(m - x.size, 1) * _autocorr_inflation(r)
     try:
-        cov = s2 * np.linalg.pinv(jac.T @ jac)
-        ci = Z95 * np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        ci = Z95 * np.sqrt(np.clip(np.diag(s2 * np.linalg.pinv(jac.T @ jac)), 0.0, None))
     except np.linalg.LinAlgError:
-        ci = np.full(k, np.inf)
-    return Fit(effect, x, ci, rss, m, bic(rss, m, k))
+        ci = np.full(x.size, np.inf)
+    parts, cis, i = [], [], 0
+    for e in free:
+        parts.append(x[i:i + e.size(3)])
+        cis.append(ci[i:i + e.size(3)])
+        i += e.size(3)
+    refit = [(e, p) for e, p in zip(free[:-1], parts[:-1], strict=True)]
+    return Fit(effect, parts[-1], cis[-1], refit, cis[:-1], rss, m, bic(rss, m, k))
 
 
 def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, lo: np.ndarray,
@@ -125,14 +145,15 @@ def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
         js = jac * span[None]  # Jacobian in scaled coordinates
         g, hess = js.T @ r, js.T @ js
         scale = max(float(np.trace(hess)) / k, 1e-12)
-        trials = []
-        for mu in dampings:
-            dz = -np.linalg.solve(hess + mu * scale * np.eye(k), g)
-            trials.append(np.clip(x + dz * span, lo, hi))
-        cols = np.stack(trials, axis=1)
-        rt = fun(cols)
-        costs = (rt**2).sum(axis=0)
-        best = int(np.argmin(costs))
+        for boost in (1.0, 1e3):  # when no damping helps, retry with much shorter steps
+            trials = [np.clip(x - np.linalg.solve(hess + mu * boost * scale * np.eye(k), g) * span, lo, hi)
+                      for mu in dampings]
+            cols = np.stack(trials, axis=1)
+            rt = fun(cols)
+            costs = (rt**2).sum(axis=0)
+            best = int(np.argmin(costs))
+            if costs[best] < cost:
+                break
         if costs[best] >= cost:
             break
         moved = np.max(np.abs(cols[:, best] - x) / span)

@@ -45,11 +45,11 @@ def fit_gains(logs: list[RobotLog], cfg: Config) -> GainFit:
     k = eff.size(3)
     samples = np.exp(rng.uniform(-np.log(f), np.log(f), (k, sc.gain_samples)))
     samples[:, 0] = 1.0  # the starting model is one of the candidates
-    costs = np.concatenate([(residuals(ds, sim, base, eff, chunk, sc) ** 2).sum(axis=0)
+    costs = np.concatenate([(residuals(ds, sim, base, [eff], chunk, sc) ** 2).sum(axis=0)
                             for chunk in np.array_split(samples, max(1, sc.gain_samples // 32), axis=1)])
     best = samples[:, int(np.argmin(costs))]
     lo, hi = np.full(k, 1.0 / f), np.full(k, f)
-    x, r, _ = levenberg_marquardt(lambda z: residuals(ds, sim, base, eff, z, sc), best, lo, hi, sc.max_iter)
+    x, r, _ = levenberg_marquardt(lambda z: residuals(ds, sim, base, [eff], z, sc), best, lo, hi, sc.max_iter)
     before = gap(ds, sim, base, sc)[0]
     after = gap(ds, sim, base + [(eff, x)], sc)[0]
     kp = (np.asarray(cfg.env.robot.stiffness) * x[:3]).tolist()

@@ -1,0 +1,260 @@
+"""System identification: log readers, effects, hidden-effect diagnosis, gain identification."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from np_throw.config import Config, load_config, load_env_config
+from np_throw.robot_log import write_robot_log
+from np_throw.sysid.arm import ArmSim
+from np_throw.sysid.diagnose import diagnose, report
+from np_throw.sysid.effects import EFFECTS, get_effect, parse_effects
+from np_throw.sysid.excite import excitation, simulate_logs
+from np_throw.sysid.gains import fit_gains
+from np_throw.sysid.logs import HARDWARE_HEADER, LogError, read_log, write_hardware_log
+
+# test settings: the env's 1 kHz physics (at 2 ms MuJoCo's dry friction chatters against the stiff
+# servos), 6 trajectories (4 fit, 2 held out)
+OVERRIDES = ["sysid.excite.num_trajectories=6"]
+
+# For each effect: the range its hidden parameter is drawn from (where the excitation
+# makes it visible above the measurement noise) and the recovery tolerance (relative).
+HIDDEN = {
+    "delay": ([0.01], [0.05], 0.10),
+    "lag": ([0.01], [0.06], 0.10),
+    "velocity_limit": ([1.2], [2.2], 0.05),
+    "acceleration_limit": ([8.0], [16.0], 0.10),
+    "coulomb_friction": ([5.0, 5.0, 1.5], [15.0, 15.0, 4.0], 0.20),
+    "viscous_friction": ([10.0, 5.0, 2.0], [40.0, 20.0, 6.0], 0.20),
+    "gain_mismatch": ([0.4, 0.4, 0.4], [0.8, 0.8, 0.8], 0.20),
+    "payload_mass": ([0.8], [2.0], 0.10),
+}
+
+
+@pytest.fixture(scope="module")
+def setup() -> tuple[Config, ArmSim, list]:
+    cfg = load_config(None, OVERRIDES)
+    sim = ArmSim(cfg.env)
+    return cfg, sim, excitation(cfg.env, cfg.sysid.excite, sim)
+
+
+def hidden(name: str, seed: int) -> np.ndarray:
+    lo, hi, _ = HIDDEN[name]
+    return np.random.default_rng(seed).uniform(lo, hi)
+
+
+def test_library_covers_the_issue_list() -> None:
+    assert set(HIDDEN) == set(EFFECTS)
+    for cls in EFFECTS.values():
+        assert cls.__doc__ and cls.summary and cls.kind in ("command", "model")
+        lo, hi = cls.bounds(3)
+        assert np.all(lo < hi) and len(cls.null(3)) == cls.size(3) == len(cls.labels(["a", "b", "c"]))
+
+
+def test_null_parameters_change_nothing(setup) -> None:
+    cfg, sim, streams = setup
+    base = simulate_logs(streams[:2], sim, cfg.sysid.synthetic)
+    for cls in EFFECTS.values():
+        eff = cls()
+        logs = simulate_logs(streams[:2], sim, cfg.sysid.synthetic, [(eff, eff.null(3)[None])])
+        np.testing.assert_allclose(logs[0].q_meas, base[0].q_meas, atol=1e-9, err_msg=cls.name)
+
+
+def test_excitation_stays_within_limits_and_moves(setup) -> None:
+    cfg, _, streams = setup
+    r = cfg.env.robot
+    for s in streams:
+        assert np.all(np.abs(s.qd) <= r.qd_limit * cfg.sysid.excite.limit_fraction + 1e-9)
+        assert np.all(np.abs(s.qdd) <= r.qdd_limit * cfg.sysid.excite.limit_fraction + 1e-6)
+        assert np.ptp(s.q[:, 1:4], axis=0).min() > 0.2  # every planar joint moves
+        assert np.abs(s.qd[:, [0, 4, 5]]).max() == 0.0  # the others hold
+    assert max(np.abs(s.qd).max() for s in streams) > 0.8 * r.qd_limit  # fast parts exist
+
+
+@pytest.mark.parametrize("name", list(HIDDEN))
+def test_diagnose_names_hidden_effect(setup, name: str) -> None:
+    cfg, sim, streams = setup
+    seed = 100 + list(HIDDEN).index(name)
+    value = hidden(name, seed)
+    eff = get_effect(name)()
+    logs = simulate_logs(streams, sim, cfg.sysid.synthetic, [(eff, value[None])])
+    rep = report(diagnose(logs, cfg, progress=False))
+    assert rep["effect"] == name, rep["ranking"][:3]
+    found = np.atleast_1d(rep["params"]["values"][eff.params[0].name])
+    tol = HIDDEN[name][2]
+    np.testing.assert_allclose(found, value, rtol=tol, err_msg=f"{name}: found {found}, hidden {value}")
+    assert rep["gap_after"]["combined"] <= 0.5 * rep["gap_before"]["combined"]
+    assert rep["where"]["joints"] and rep["where"]["windows"]
+
+
+def test_no_effect_is_named_without_one(setup) -> None:
+    cfg, sim, streams = setup
+    rep = report(diagnose(simulate_logs(streams, sim, cfg.sysid.synthetic), cfg, progress=False))
+    assert rep["effect"] is None and rep["effects"] == []
+    assert rep["gap_after"] == rep["gap_before"]
+
+
+def test_two_stacked_effects_are_found_in_two_rounds(setup) -> None:
+    cfg, sim, streams = setup
+    delay, visc = hidden("delay", 7), hidden("viscous_friction", 8)
+    injected = [(get_effect("delay")(), delay[None]), (get_effect("viscous_friction")(), visc[None])]
+    rep = report(diagnose(simulate_logs(streams, sim, cfg.sysid.synthetic, injected), cfg, progress=False))
+    names = [e["effect"] for e in rep["effects"]]
+    assert sorted(names) == ["delay", "viscous_friction"], names
+    assert len(rep["rounds"]) >= 2 and rep["rounds"][0]["winner"] in names
+    got = {e["effect"]: e["params"] for e in rep["effects"]}
+    assert got["delay"]["delay"] == pytest.approx(delay[0], rel=0.1)
+    # the wrist's small viscous torque trades off against the delay: 25 % + 1.5 N m s/rad
+    np.testing.assert_allclose(got["viscous_friction"]["viscous"], visc, rtol=0.25, atol=1.5)
+
+
+def test_fit_recovers_actuator_gains(setup) -> None:
+    cfg, _, streams = setup
+    truth = load_config(None, OVERRIDES)
+    rng = np.random.default_rng(3)
+    kp_scale, kd_scale = rng.uniform(0.6, 1.6, 3), rng.uniform(0.6, 1.6, 3)
+    truth.env.robot.stiffness = list(np.asarray(cfg.env.robot.stiffness) * kp_scale)
+    truth.env.robot.damping = list(np.asarray(cfg.env.robot.damping) * kd_scale)
+    logs = simulate_logs(streams, ArmSim(truth.env), cfg.sysid.synthetic)
+    fit = fit_gains(logs, cfg)
+    np.testing.assert_allclose(fit.stiffness, truth.env.robot.stiffness, rtol=0.1)
+    np.testing.assert_allclose(fit.damping, truth.env.robot.damping, rtol=0.25)  # damping is the weaker one
+    assert fit.gap_after.combined < 0.5 * fit.gap_before.combined
+
+
+def test_env_applies_identified_effects() -> None:
+    from np_throw.envs import make_env
+
+    def run(effects: list[dict]) -> np.ndarray:
+        cfg = load_env_config(None, ["sim.timestep=0.002"])
+        cfg.robot.effects = effects
+        env = make_env(cfg, num_envs=2, seed=0, normalize=False)
+        td = env.reset()
+        for _ in range(4):
+            td["action"] = torch.full((2, 3), 0.5)
+            td = env.step(td)["next"]
+        return env.base_env.sim.arm_q.copy()
+
+    plain = run([])
+    delayed = run([{"name": "delay", "params": {"delay": 0.05}}])
+    assert np.abs(plain - delayed).max() > 1e-3  # the delayed arm lags behind
+    with pytest.raises(Exception, match="robot.effects"):
+        load_env_config(None, ["robot.effects=[{name: teleport}]"])
+    assert parse_effects([{"name": "lag", "params": {"tau": 0.02}}], 3)[0][1][0] == pytest.approx(0.02)
+
+
+# ------------------------------------------------------------------ files
+
+
+def write_rows(path: Path, rows: list[list[float]], header: str = ",".join(HARDWARE_HEADER)) -> Path:
+    path.write_text(header + "\n" + "\n".join(",".join(str(v) for v in r) for r in rows) + "\n")
+    return path
+
+
+def good_rows(n: int = 5) -> list[list[float]]:
+    return [[0.05 * i] + [0.1] * 30 for i in range(n)]
+
+
+def test_hardware_log_round_trip(setup, tmp_path: Path) -> None:
+    cfg, sim, streams = setup
+    (log,) = simulate_logs(streams[:1], sim, cfg.sysid.synthetic)
+    write_hardware_log(tmp_path / "a.csv", log)
+    text = (tmp_path / "a.csv").read_text().splitlines()
+    assert text[0] == "Time,gtPos,gtVel,cmdPos,cmdVel,cmdJerk" and len(text[1].split(",")) == 31
+    back = read_log(tmp_path / "a.csv")
+    np.testing.assert_allclose(back.q_meas, log.q_meas, atol=1e-8)
+    np.testing.assert_allclose(back.qd_cmd, log.qd_cmd, atol=1e-8)
+    assert np.any(np.abs(np.diff(back.time) - 0.05) > 1e-4)  # jittered timestamps are kept as they are
+
+
+def test_project_log_is_read(tmp_path: Path) -> None:
+    t = np.linspace(0, 1, 11)
+    a = np.tile(np.arange(6.0), (11, 1))
+    write_robot_log(tmp_path / "run.csv", t, a, a + 1, a + 2, a + 3)
+    log = read_log(tmp_path / "run.csv")
+    np.testing.assert_allclose(log.qd_meas, a + 3)
+    np.testing.assert_allclose(log.planar(log.q_cmd)[0], [1, 2, 3])
+
+
+@pytest.mark.parametrize("case, pattern", [
+    ("missing", r"bad.csv:4: expected 31 numbers .* got 30"),
+    ("extra", r"bad.csv:3: expected 31 numbers .* got 32"),
+    ("nan", r"bad.csv:5: gtVel\[2\] is nan"),
+    ("text", r"bad.csv:2: cmdPos\[0\] is not a number"),
+    ("time", r"bad.csv:5: time 0.1 s does not increase"),
+    ("joints", r"bad.csv:2: .* 5 joints, the UR5e has 6"),
+    ("header", r"bad.csv:1: unknown header"),
+    ("empty", r"bad.csv:1: empty file"),
+])
+def test_bad_hardware_logs_name_file_and_line(tmp_path: Path, case: str, pattern: str) -> None:
+    rows = good_rows()
+    header = ",".join(HARDWARE_HEADER)
+    if case == "missing":
+        rows[2] = rows[2][:-1]
+    elif case == "extra":
+        rows[1] = rows[1] + [0.0]
+    elif case == "nan":
+        rows[3][1 + 6 + 2] = float("nan")
+    elif case == "text":
+        rows[0][1 + 12] = "abc"
+    elif case == "time":
+        rows[3][0] = 0.1
+    elif case == "joints":
+        rows = [[0.05 * i] + [0.1] * 25 for i in range(5)]
+    elif case == "header":
+        header = "t,q,qd"
+    path = tmp_path / "bad.csv"
+    if case == "empty":
+        path.write_text("")
+    else:
+        write_rows(path, rows, header)
+    with pytest.raises(LogError, match=pattern):
+        read_log(path)
+
+
+def test_bad_project_logs(tmp_path: Path) -> None:
+    t = np.linspace(0, 1, 5)
+    a = np.zeros((5, 6))
+    write_robot_log(tmp_path / "r.csv", t, a, a, a, a)
+    import pandas as pd
+
+    df = pd.read_csv(tmp_path / "r.csv")
+    df.drop(columns=["qd_meas_5"]).assign(extra=1.0).to_csv(tmp_path / "cols.csv", index=False)
+    with pytest.raises(LogError, match=r"cols.csv:1: .*missing \['qd_meas_5'\], extra \['extra'\]"):
+        read_log(tmp_path / "cols.csv")
+    df.loc[2, "q_meas_1"] = float("nan")
+    df.to_csv(tmp_path / "nan.csv", index=False)
+    with pytest.raises(LogError, match=r"nan.csv:4: q_meas_1"):
+        read_log(tmp_path / "nan.csv")
+
+
+def test_cli_excite_diagnose_and_load_model(tmp_path: Path) -> None:
+    over = ["env.sim.timestep=0.002", "sysid.excite.num_trajectories=4", "sysid.max_rounds=1"]
+    run = [sys.executable, "-m", "np_throw.sysid"]
+    out = subprocess.run(run + ["excite", "--out", str(tmp_path / "data"), "--simulate", "--inject",
+                                "lag:tau=0.03", *over], capture_output=True, text=True, check=True)
+    assert "wrote 4 excitation trajectories" in out.stdout
+    assert len(list((tmp_path / "data" / "logs").glob("log_*.csv"))) == 4
+    res = subprocess.run(run + ["diagnose", "--measured", str(tmp_path / "data" / "logs"), "--out", str(tmp_path / "d"),
+                                "--quiet", *over], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert "missing effect: lag" in res.stdout
+    rep = json.loads((tmp_path / "d" / "report.json").read_text())
+    for key in ("effect", "params", "ranking", "gap_before", "gap_after", "where"):
+        assert key in rep
+    assert all(k in rep["ranking"][0] for k in ("effect", "heldout_gap", "delta_bic"))
+    for png in ("fit_joints.png", "residuals.png"):
+        assert (tmp_path / "d" / png).stat().st_size > 10_000
+    env_cfg = load_env_config(tmp_path / "d" / "model.yaml")
+    assert env_cfg.robot.effects[0]["name"] == "lag"
+    assert load_config(tmp_path / "d" / "model.yaml").env.robot.effects == env_cfg.robot.effects
+    bad = subprocess.run(run + ["diagnose", "--measured", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "x")],
+                         capture_output=True, text=True)
+    assert bad.returncode == 2 and "nope.csv: no such file" in bad.stderr
