@@ -2,11 +2,10 @@
 
 1. Where: residuals per joint, time window and operating condition (``where.py``).
 2. Candidates: every effect of the library not yet in the model (``effects.py``).
-3. Naming: each candidate is fitted on the training trajectories and scored on held-out
-   ones (split by trajectory) and by the BIC of the training fit. The best candidate is
-   named only when it is significant: it shrinks the held-out gap by ``min_improvement``,
-   improves most held-out trajectories, and lowers the BIC by ``bic_threshold``. Otherwise
-   no missing effect is reported. Effects stack: the next round runs on the augmented model.
+3. Naming (``naming.py``): each candidate is fitted on the training trajectories and
+   scored on held-out ones (split by trajectory) and by the BIC of the training fit; the
+   best is named only when significant, else no missing effect is reported. Effects stack:
+   the next round runs on the augmented model, refitting the earlier effects jointly.
 4. Fix and show: the augmented model as an env config (``model.yaml``), ``report.json``,
    plots before / after.
 """
@@ -20,25 +19,15 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from tqdm import tqdm
 
 from np_throw.config import PLANAR_JOINTS, Config, to_dict
 from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.dataset import Dataset
 from np_throw.sysid.effects import EFFECTS, effects_to_config, parse_effects
-from np_throw.sysid.fitting import Fit, Gap, bic, fit_effect, gap
+from np_throw.sysid.fitting import Gap, arm_residuals, fit_effect, gap
 from np_throw.sysid.logs import RobotLog
+from np_throw.sysid.naming import Problem, Round, name_effects
 from np_throw.sysid.where import where
-
-
-@dataclass
-class Round:
-    """One naming round: every candidate's score and the winner (or None)."""
-
-    ranking: list[dict]
-    winner: Fit | None
-    gap_before: Gap
-    gap_after: Gap
 
 
 @dataclass
@@ -75,44 +64,13 @@ def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True) -> Diagno
     tr_idx, te_idx = split(len(ds), sc.holdout, sc.seed)
     train, test = ds.subset(tr_idx), ds.subset(te_idx)
     base = parse_effects(cfg.env.robot.effects, len(PLANAR_JOINTS))
-    found: EffectList = []
-    found_ci: list[np.ndarray] = []
-    rounds: list[Round] = []
-    bar = tqdm(total=sc.max_rounds * len(EFFECTS), desc="diagnose", disable=not progress, leave=False)
-    for _ in range(sc.max_rounds):
-        g0, _, _ = gap(test, sim, base + found, sc)
-        r0 = _train_residual_rss(train, sim, base + found, sc)
-        ranking, fits = [], []
-        names_in = {e.name for e, _ in base + found}
-        for name, cls in EFFECTS.items():
-            bar.update(1)
-            if name in names_in:
-                continue
-            f = fit_effect(train, sim, base, cls(), sc, found)
-            g1, _, _ = gap(test, sim, base + f.found + [(f.effect, f.params)], sc)
-            d_bic = f.bic - bic(r0, f.m, 0)
-            improved = float(np.mean(g1.per_log < g0.per_log))
-            rel = 1.0 - g1.combined / g0.combined if g0.combined > 0 else 0.0
-            significant = rel >= sc.min_improvement and improved > 0.5 and d_bic <= -sc.bic_threshold
-            ranking.append({
-                "effect": name, "params": f.effect.to_dict(f.params, 3),
-                "ci95": f.effect.to_dict(f.ci, 3), "heldout_gap": g1.as_dict(),
-                "heldout_improvement": rel, "heldout_logs_improved": improved, "delta_bic": float(d_bic),
-                "significant": bool(significant),
-            })
-            fits.append(f)
-        order = sorted(range(len(ranking)), key=lambda i: ranking[i]["heldout_gap"]["combined"])
-        ranking = [ranking[i] for i in order]
-        fits = [fits[i] for i in order]
-        winner = next((f for f, r in zip(fits, ranking, strict=True) if r["significant"]), None)
-        if winner is not None:
-            found = winner.found + [(winner.effect, winner.params)]
-            found_ci = winner.found_ci + [winner.ci]
-        g_after = gap(test, sim, base + found, sc)[0]
-        rounds.append(Round(ranking, winner, g0, g_after))
-        if winner is None:
-            break
-    bar.close()
+    problem = Problem(
+        candidates=EFFECTS,
+        fit=lambda eff, found: fit_effect(arm_residuals(train, sim, base, sc), eff, sc, found),
+        heldout=lambda found: gap(test, sim, base + found, sc)[0],
+        train_rss=lambda found: _train_residual_rss(train, sim, base + found, sc),
+    )
+    rounds, found, found_ci = name_effects(problem, sc, len(PLANAR_JOINTS), progress)
     gb = gap(test, sim, base, sc)[0]
     ga = gap(test, sim, base + found, sc)[0]
     _, qb_all, qdb_all = gap(ds, sim, base, sc)

@@ -96,20 +96,27 @@ def _bounds(effect: Effect) -> tuple[np.ndarray, np.ndarray]:
     return np.minimum(lo, null), np.maximum(hi, null)
 
 
-def fit_effect(ds: Dataset, sim: ArmSim, base: EffectList, effect: Effect, cfg: SysidConfig,
-               found: EffectList = ()) -> Fit:
-    """Fit ``effect`` on ``ds``: scan it with the model ``base + found``, then refine it
-    jointly with the parameters of ``found`` (``base`` stays fixed)."""
+Residuals = Callable[[list[Effect], np.ndarray], np.ndarray]  # (free effects, columns [k, P]) -> [m, P]
+
+
+def arm_residuals(ds: Dataset, sim: ArmSim, base: EffectList, cfg: SysidConfig) -> Residuals:
+    """The residual function of the arm model ``base`` on ``ds``."""
+    return lambda free, x: residuals(ds, sim, base, free, x, cfg)
+
+
+def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: EffectList = ()) -> Fit:
+    """Fit ``effect``: scan it with the effects ``found`` fixed, then refine it jointly with
+    their parameters. ``resid`` evaluates the model (with its fixed part) for free effects."""
     found = list(found)
-    fixed = list(base) + found
     grid = scan_points(effect, 3, cfg.scan_points)
-    r = residuals(ds, sim, fixed, [effect], grid, cfg)
-    start = grid[:, int(np.argmin((r**2).sum(axis=0)))]
+    fixed = np.concatenate([np.asarray(p, dtype=float) for _, p in found] + [np.zeros(0)])
+    cols = np.concatenate([np.repeat(fixed[:, None], grid.shape[1], axis=1), grid], axis=0)
     free = [e for e, _ in found] + [effect]
-    x0 = np.concatenate([np.asarray(p, dtype=float) for _, p in found] + [start])
+    r = resid(free, cols)
+    x0 = cols[:, int(np.argmin((r**2).sum(axis=0)))]
     bounds = [_bounds(e) for e in free]
     lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
-    x, r, jac = levenberg_marquardt(lambda z: residuals(ds, sim, base, free, z, cfg), x0, lo, hi, cfg.max_iter)
+    x, r, jac = levenberg_marquardt(lambda z: resid(free, z), x0, lo, hi, cfg.max_iter)
     rss, m, k = float(r @ r), r.size, effect.size(3)
     s2 = rss / max(m - x.size, 1) * _autocorr_inflation(r)
     try:
