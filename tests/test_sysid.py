@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from np_throw.config import Config, load_config, load_env_config
+from np_throw.config import Config, PlanConfig, load_config, load_env_config
 from np_throw.robot_log import write_robot_log
 from np_throw.sysid.arm import ArmSim
 from np_throw.sysid.diagnose import diagnose, report
@@ -73,8 +73,10 @@ def test_excitation_stays_within_limits_and_moves(setup) -> None:
     for s in streams:
         assert np.all(np.abs(s.qd) <= r.qd_limit * cfg.sysid.excite.limit_fraction + 1e-9)
         assert np.all(np.abs(s.qdd) <= r.qdd_limit * cfg.sysid.excite.limit_fraction + 1e-6)
-        assert np.ptp(s.q[:, 1:4], axis=0).min() > 0.2  # every planar joint moves
-        assert np.abs(s.qd[:, [0, 4, 5]]).max() == 0.0  # the others hold
+        assert np.ptp(s.q, axis=0).min() > 0.2  # every planar joint moves
+        q_ur, qd_ur, _, _ = s.ur(PlanConfig())
+        assert np.abs(qd_ur[:, [0, 4, 5]]).max() == 0.0  # the others hold
+        np.testing.assert_allclose(q_ur[:, [0, 4, 5]], np.tile(PlanConfig().ur_held, (len(q_ur), 1)))
     assert max(np.abs(s.qd).max() for s in streams) > 0.8 * r.qd_limit  # fast parts exist
 
 
@@ -180,7 +182,10 @@ def test_project_log_is_read(tmp_path: Path) -> None:
     write_robot_log(tmp_path / "run.csv", t, a, a + 1, a + 2, a + 3)
     log = read_log(tmp_path / "run.csv")
     np.testing.assert_allclose(log.qd_meas, a + 3)
-    np.testing.assert_allclose(log.planar(log.q_cmd)[0], [1, 2, 3])
+    from np_throw.sysid.dataset import Dataset
+
+    ds = Dataset.of([log], 0.001)
+    np.testing.assert_allclose(ds.qd_cmd[0, 0], [2, 3, 4])  # UR joints 1-3 are the planar ones
 
 
 @pytest.mark.parametrize("case, pattern", [

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from np_throw.config import PLANAR_JOINTS, Config, ConfigError, load_config, to_dict
+from np_throw.config import PLANAR_JOINTS, Config, ConfigError, PlanConfig, load_config, load_section, to_dict
 from np_throw.robot_log import TRAJECTORY_COLUMNS
 from np_throw.sysid.logs import LogError, RobotLog, read_log, write_hardware_log
 
@@ -50,10 +50,12 @@ def cmd_excite(args: argparse.Namespace, cfg: Config) -> None:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    plan = args.plan
     sim = ArmSim(cfg.env)
     streams = excitation(cfg.env, cfg.sysid.excite, sim)
     for i, s in enumerate(streams):
-        data = np.column_stack([s.time, s.q, s.qd])
+        q, qd, _, _ = s.ur(plan)
+        data = np.column_stack([s.time, q, qd])
         header = ",".join(TRAJECTORY_COLUMNS)
         np.savetxt(out / f"excite_{i:02d}.csv", data, delimiter=",", header=header, comments="", fmt="%.9g")
     print(f"wrote {len(streams)} excitation trajectories ({cfg.sysid.excite.duration} s at "
@@ -62,7 +64,7 @@ def cmd_excite(args: argparse.Namespace, cfg: Config) -> None:
         injected = parse_effects(parse_inject(args.inject), len(PLANAR_JOINTS))
         (out / "logs").mkdir(exist_ok=True)
         logs = simulate_logs(streams, sim, cfg.sysid.synthetic, [(e, p[None]) for e, p in injected],
-                             names=[str(out / "logs" / f"log_{i:02d}.csv") for i in range(len(streams))])
+                             names=[str(out / "logs" / f"log_{i:02d}.csv") for i in range(len(streams))], plan=plan)
         for log in logs:
             write_hardware_log(log.path, log)
         what = ", ".join(e.name for e, _ in injected) or "no injected effect"
@@ -76,7 +78,7 @@ def cmd_fit(args: argparse.Namespace, cfg: Config) -> None:
 
     logs = _read_logs(args.measured)
     t0 = time.time()
-    fit = fit_gains(logs, cfg)
+    fit = fit_gains(logs, cfg, args.plan)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     new = identified_config(cfg, fit)
@@ -103,7 +105,7 @@ def cmd_diagnose(args: argparse.Namespace, cfg: Config) -> None:
 
     logs = _read_logs(args.measured)
     t0 = time.time()
-    d = diagnose(logs, cfg, progress=not args.quiet)
+    d = diagnose(logs, cfg, progress=not args.quiet, plan=args.plan)
     rep = write_outputs(d, cfg, args.out)
     rep["seconds"] = time.time() - t0
     (Path(args.out) / "report.json").write_text(json.dumps(rep, indent=2))
@@ -134,7 +136,10 @@ def main(argv: list[str] | None = None) -> None:
         p.add_argument("--config", default=None, help="YAML config (env, sysid sections); default configs/paper.yaml")
         p.add_argument("--out", required=True, help="output directory")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
-        p.add_argument("overrides", nargs="*", help="section.key=value, e.g. sysid.holdout=0.5")
+        p.add_argument("--plan-config", default=None,
+                       help="YAML with a plan: section for the UR <-> model joint map (default: built-in)")
+        p.add_argument("overrides", nargs="*", help="section.key=value, e.g. sysid.holdout=0.5 or "
+                       "plan.ur_offset=[0,0,0] (the paper's own logs)")
 
     p = sub.add_parser("excite", help="minimum-jerk excitation trajectories (500 Hz command streams)")
     common(p)
@@ -152,7 +157,9 @@ def main(argv: list[str] | None = None) -> None:
                        else "CSV of executed throws (see docs/sysid.md)")
     args = ap.parse_args(argv)
     try:
-        cfg = load_config(args.config, args.overrides)
+        cfg = load_config(args.config, [o for o in args.overrides if not o.startswith("plan.")])
+        args.plan = load_section(PlanConfig, "plan", args.plan_config,
+                                 [o for o in args.overrides if o.startswith("plan.")])
         {"excite": cmd_excite, "fit": cmd_fit, "diagnose": cmd_diagnose,
          "diagnose-throws": cmd_diagnose_throws}[args.command](args, cfg)
     except (LogError, ConfigError, ValueError, FileNotFoundError) as err:

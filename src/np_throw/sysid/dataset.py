@@ -1,5 +1,7 @@
 """Measured logs prepared for simulation: references on the physics grid, samples to compare.
 
+UR joint angles map to the planar model's with ``PlanConfig.ur_offset`` (the same map that
+``plan`` exports with; the paper's own logs use ``plan.ur_offset=[0, 0, 0]``).
 The commanded positions and velocities of a log are interpolated onto the physics grid by
 cubic Hermite interpolation, which reproduces a constant-jerk segment (the policy's
 commands between two 20 Hz rows) exactly and a 500 Hz stream to well below encoder
@@ -13,9 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from np_throw.config import PlanConfig
 from np_throw.sysid.arm import ArmSim
 from np_throw.sysid.effects import Effect
 from np_throw.sysid.logs import RobotLog
+from np_throw.trajectory import UR_PLANAR, ur_to_planar
 
 
 def hermite(t: np.ndarray, q: np.ndarray, qd: np.ndarray, t_new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -50,10 +54,18 @@ class Dataset:
     t: np.ndarray  # [L, n] s since the log's start
 
     @classmethod
-    def of(cls, logs: list[RobotLog], dt: float) -> Dataset:
-        """Prepare ``logs`` for a simulator with physics step ``dt``."""
+    def of(cls, logs: list[RobotLog], dt: float, plan: PlanConfig | None = None) -> Dataset:
+        """Prepare ``logs`` for a simulator with physics step ``dt`` (UR -> planar map of ``plan``)."""
         if not logs:
             raise ValueError("no logs given")
+        plan = plan or PlanConfig()
+
+        def pq(x: np.ndarray) -> np.ndarray:
+            return ur_to_planar(x, plan)
+
+        def pqd(x: np.ndarray) -> np.ndarray:
+            return x[:, list(UR_PLANAR)]
+
         steps = [int(np.ceil(log.duration / dt)) + 1 for log in logs]
         k, n = max(steps), max(len(log.time) for log in logs)
         L = len(logs)
@@ -64,15 +76,15 @@ class Dataset:
         for i, log in enumerate(logs):
             t = log.time - log.time[0]
             grid = np.arange(k) * dt
-            q_ref[i], qd_ref[i] = hermite(t, log.planar(log.q_cmd), log.planar(log.qd_cmd), grid)
+            q_ref[i], qd_ref[i] = hermite(t, pq(log.q_cmd), pqd(log.qd_cmd), grid)
             qd_ref[i, steps[i]:] = 0.0
             m = len(t)
             pos[i, :m], mask[i, 1:m] = t / dt, True
-            qm[i, :m], qdm[i, :m] = log.planar(log.q_meas), log.planar(log.qd_meas)
-            qc[i, :m], qdc[i, :m] = log.planar(log.q_cmd), log.planar(log.qd_cmd)
+            qm[i, :m], qdm[i, :m] = pq(log.q_meas), pqd(log.qd_meas)
+            qc[i, :m], qdc[i, :m] = pq(log.q_cmd), pqd(log.qd_cmd)
             tt[i, :m] = t
-        q0 = np.stack([log.planar(log.q_meas)[0] for log in logs])
-        qd0 = np.stack([log.planar(log.qd_meas)[0] for log in logs])
+        q0 = np.stack([pq(log.q_meas)[0] for log in logs])
+        qd0 = np.stack([pqd(log.qd_meas)[0] for log in logs])
         return cls(logs, dt, q_ref, qd_ref, q0, qd0, pos, mask, qm, qdm, qc, qdc, tt)
 
     def subset(self, idx: list[int]) -> Dataset:

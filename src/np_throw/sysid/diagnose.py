@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from np_throw.config import PLANAR_JOINTS, Config, to_dict
+from np_throw.config import PLANAR_JOINTS, Config, PlanConfig, to_dict
 from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.dataset import Dataset
 from np_throw.sysid.effects import EFFECTS, effects_to_config, parse_effects
@@ -56,11 +56,12 @@ def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
     return sorted(order[n_test:].tolist()), sorted(order[:n_test].tolist())
 
 
-def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True) -> Diagnosis:
-    """Run the rounds of naming on ``logs`` with the arm model of ``cfg.env``."""
+def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True, plan: PlanConfig | None = None) -> Diagnosis:
+    """Run the rounds of naming on ``logs`` with the arm model of ``cfg.env`` (UR joints
+    mapped by ``plan``)."""
     sc = cfg.sysid
     sim = ArmSim(cfg.env)
-    ds = Dataset.of(logs, sim.dt)
+    ds = Dataset.of(logs, sim.dt, plan)
     tr_idx, te_idx = split(len(ds), sc.holdout, sc.seed)
     train, test = ds.subset(tr_idx), ds.subset(te_idx)
     base = parse_effects(cfg.env.robot.effects, len(PLANAR_JOINTS))

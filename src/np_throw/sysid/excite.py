@@ -19,25 +19,34 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from np_throw.config import EnvConfig, ExciteConfig, SyntheticConfig
-from np_throw.robot_log import N_UR
+from np_throw.config import EnvConfig, ExciteConfig, PlanConfig, SyntheticConfig
 from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.dataset import hermite
-from np_throw.sysid.logs import PLANAR_UR_INDEX, RobotLog
+from np_throw.sysid.logs import RobotLog
+from np_throw.trajectory import UR_PLANAR, planar_to_ur
 
-UR_HOME = np.array([0.0, -math.pi / 4, math.pi / 2, -math.pi / 4, math.pi / 2, 0.0])  # UR order
 MAX_DRAWS = 50  # attempts per trajectory to avoid touching the stand or floor
 
 
 @dataclass
 class Stream:
-    """A command stream in UR order: time [K], q, qd, qdd, jerk [K, 6]."""
+    """A command stream of the planar joints: time [K], q, qd, qdd, jerk [K, 3]."""
 
     time: np.ndarray
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
     jerk: np.ndarray
+
+    def ur(self, plan: PlanConfig) -> tuple[np.ndarray, ...]:
+        """q, qd, qdd, jerk [K, 6] in UR joint order and angles (the other joints held)."""
+        return (planar_to_ur(self.q, plan), *(_rates_to_ur(x) for x in (self.qd, self.qdd, self.jerk)))
+
+
+def _rates_to_ur(x: np.ndarray) -> np.ndarray:
+    out = np.zeros((*x.shape[:-1], 6))
+    out[..., list(UR_PLANAR)] = x
+    return out
 
 
 def min_jerk(delta: float, duration: float, tau: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -87,10 +96,10 @@ def excitation(cfg: EnvConfig, ex: ExciteConfig, sim: ArmSim | None = None) -> l
     streams = []
     for _ in range(ex.num_trajectories):
         for _draw in range(MAX_DRAWS):
-            q, qd, qdd, jerk = (np.tile(UR_HOME, (n, 1)) * (k == 0) for k in range(4))
-            for j, ur in enumerate(PLANAR_UR_INDEX):
+            q, qd, qdd, jerk = (np.zeros((n, 3)) for _ in range(4))
+            for j in range(3):
                 centre = home[j] + rng.uniform(-ex.centre_spread, ex.centre_spread)
-                q[:, ur], qd[:, ur], qdd[:, ur], jerk[:, ur] = _joint_profile(rng, centre, t, cfg, ex)
+                q[:, j], qd[:, j], qdd[:, j], jerk[:, j] = _joint_profile(rng, centre, t, cfg, ex)
             stream = Stream(t, q, qd, qdd, jerk)
             if not _touches(sim, stream):
                 break
@@ -103,20 +112,19 @@ def excitation(cfg: EnvConfig, ex: ExciteConfig, sim: ArmSim | None = None) -> l
 
 def _touches(sim: ArmSim, s: Stream) -> bool:
     grid = np.arange(int(s.time[-1] / sim.dt) + 1) * sim.dt
-    idx = list(PLANAR_UR_INDEX)
-    q, qd = hermite(s.time, s.q[:, idx], s.qd[:, idx], grid)
+    q, qd = hermite(s.time, s.q, s.qd, grid)
     return bool(sim.hits_environment(q[None], qd[None], q[:1])[0])
 
 
-def simulate_logs(streams: list[Stream], sim: ArmSim, syn: SyntheticConfig,
-                  effects: EffectList = (), names: list[str] | None = None) -> list[RobotLog]:
-    """What the robot would log at ``syn.log_rate`` Hz (jittered times, noisy measurements)
-    when executing ``streams`` on the arm model with ``effects`` added."""
+def simulate_logs(streams: list[Stream], sim: ArmSim, syn: SyntheticConfig, effects: EffectList = (),
+                  names: list[str] | None = None, plan: PlanConfig | None = None) -> list[RobotLog]:
+    """What the robot would log at ``syn.log_rate`` Hz (jittered times, noisy measurements, UR
+    joints mapped by ``plan``) when executing ``streams`` on the arm model with ``effects``."""
     rng = np.random.default_rng(syn.seed)
-    idx = list(PLANAR_UR_INDEX)
+    plan = plan or PlanConfig()
     k = max(int(np.ceil(s.time[-1] / sim.dt)) + 1 for s in streams)
     grid = np.arange(k) * sim.dt
-    refs = [hermite(s.time, s.q[:, idx], s.qd[:, idx], grid) for s in streams]
+    refs = [hermite(s.time, s.q, s.qd, grid) for s in streams]
     q_ref = np.stack([r[0] for r in refs])
     qd_ref = np.stack([r[1] for r in refs])
     q0 = q_ref[:, 0].copy()
@@ -128,15 +136,14 @@ def simulate_logs(streams: list[Stream], sim: ArmSim, syn: SyntheticConfig,
         t[1:-1] += rng.uniform(-syn.jitter, syn.jitter, n - 2)
         states_q = np.concatenate([q0[i][None], qs[i]])
         states_qd = np.concatenate([np.zeros((1, 3)), qds[i]])
-        q_meas = np.tile(UR_HOME, (n, 1))
-        qd_meas = np.zeros((n, N_UR))
-        for j, ur in enumerate(idx):
-            q_meas[:, ur] = np.interp(t, np.arange(k + 1) * sim.dt, states_q[:, j])
-            qd_meas[:, ur] = np.interp(t, np.arange(k + 1) * sim.dt, states_qd[:, j])
+        tk = np.arange(k + 1) * sim.dt
+        q_meas = planar_to_ur(np.stack([np.interp(t, tk, states_q[:, j]) for j in range(3)], axis=1), plan)
+        qd_meas = _rates_to_ur(np.stack([np.interp(t, tk, states_qd[:, j]) for j in range(3)], axis=1))
         q_meas += rng.normal(0.0, syn.noise_q, q_meas.shape)
         qd_meas += rng.normal(0.0, syn.noise_qd, qd_meas.shape)
         q_cmd, qd_cmd = hermite(s.time, s.q, s.qd, t)
-        jerk = np.stack([np.interp(t, s.time, s.jerk[:, u]) for u in range(N_UR)], axis=1)
+        jerk = np.stack([np.interp(t, s.time, s.jerk[:, u]) for u in range(3)], axis=1)
+        q_cmd, qd_cmd, jerk = planar_to_ur(q_cmd, plan), _rates_to_ur(qd_cmd), _rates_to_ur(jerk)
         name = names[i] if names else f"synthetic_{i:02d}"
         logs.append(RobotLog(name, t, q_meas, qd_meas, q_cmd, qd_cmd, jerk))
     return logs

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from np_throw.config import PLANAR_JOINTS, Config
+from np_throw.config import PLANAR_JOINTS, Config, PlanConfig
 from np_throw.sysid.arm import ArmSim
 from np_throw.sysid.dataset import Dataset
 from np_throw.sysid.effects import ServoGains, parse_effects
@@ -33,11 +33,11 @@ class GainFit:
     final_cost: float
 
 
-def fit_gains(logs: list[RobotLog], cfg: Config) -> GainFit:
+def fit_gains(logs: list[RobotLog], cfg: Config, plan: PlanConfig | None = None) -> GainFit:
     """Identify per-joint stiffness and damping of ``cfg.env.robot`` on ``logs``."""
     sc = cfg.sysid
     sim = ArmSim(cfg.env)
-    ds = Dataset.of(logs, sim.dt)
+    ds = Dataset.of(logs, sim.dt, plan)
     base = parse_effects(cfg.env.robot.effects, len(PLANAR_JOINTS))
     eff = ServoGains()
     f = sc.gain_factor

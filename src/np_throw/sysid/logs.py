@@ -25,7 +25,6 @@ import numpy as np
 from np_throw.robot_log import N_UR, ROBOT_LOG_COLUMNS
 
 HARDWARE_HEADER = ("Time", "gtPos", "gtVel", "cmdPos", "cmdVel", "cmdJerk")
-PLANAR_UR_INDEX = (1, 2, 3)  # shoulder_lift, elbow, wrist_1: the simulated planar chain
 
 
 class LogError(ValueError):
@@ -53,10 +52,6 @@ class RobotLog:
     def duration(self) -> float:
         """Seconds from the first to the last sample."""
         return float(self.time[-1] - self.time[0])
-
-    def planar(self, x: np.ndarray) -> np.ndarray:
-        """The planar joints' columns of a [T, 6] array."""
-        return x[:, list(PLANAR_UR_INDEX)]
 
 
 def read_log(path: str | Path) -> RobotLog:
