@@ -37,6 +37,10 @@ env:
     mass: [0.1, 1.0]
     mu_s: [0.2, 1.0]
     mu_k: [0.2, 1.0]
+    mu_s_scale: 1.0          # model corrections found by sysid diagnose-throws (1, 1, 0, 0: none)
+    mu_k_scale: 1.0
+    restitution: 0.0
+    drag: 0.0
     estimate_noise: {mass: 0.0, width: 0.0, height: 0.0, mu_s: 0.0, mu_k: 0.0}
   target:
     r: [1.5, 3.5]

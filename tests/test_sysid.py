@@ -263,3 +263,63 @@ def test_cli_excite_diagnose_and_load_model(tmp_path: Path) -> None:
     bad = subprocess.run(run + ["diagnose", "--measured", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "x")],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "nope.csv: no such file" in bad.stderr
+
+
+# ------------------------------------------------------------------ the object gap
+
+
+def write_throw_set(tmp_path: Path, n: int, seed: int, truth: list) -> Path:
+    from np_throw.sysid.throws import synthetic_throws, write_throws
+    from np_throw.trajectory import write_trajectory
+
+    cfg = load_config(None)
+    throws, trajs = synthetic_throws(cfg.env, n, seed, truth)
+    files = []
+    for i, tr in enumerate(trajs):
+        write_trajectory(tr, tmp_path / f"throw_{i:02d}")
+        files.append(f"throw_{i:02d}/trajectory.csv")
+    write_throws(tmp_path / "THROWS.csv", throws, files)
+    return tmp_path / "THROWS.csv"
+
+
+def test_diagnose_throws_recovers_hidden_dynamic_friction(tmp_path: Path) -> None:
+    from np_throw.sysid.throws import DynamicFrictionError
+
+    scale = float(np.random.default_rng(11).choice([np.random.default_rng(12).uniform(0.45, 0.7),
+                                                    np.random.default_rng(13).uniform(1.4, 2.0)]))
+    path = write_throw_set(tmp_path, 16, 5, [(DynamicFrictionError(), np.array([scale]))])
+    res = subprocess.run([sys.executable, "-m", "np_throw.sysid", "diagnose-throws", "--measured", str(path),
+                          "--out", str(tmp_path / "out"), "--quiet"], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    rep = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert rep["effect"] == "dynamic_friction", rep["ranking"]
+    assert rep["params"]["values"]["mu_k_scale"] == pytest.approx(scale, rel=0.1)
+    assert rep["gap_after"]["crossing_rms_m"] < 0.5 * rep["gap_before"]["crossing_rms_m"]
+    assert load_env_config(tmp_path / "out" / "model.yaml").object.mu_k_scale == pytest.approx(
+        rep["params"]["values"]["mu_k_scale"])
+    assert (tmp_path / "out" / "throws.png").stat().st_size > 10_000
+
+
+def test_diagnose_throws_control_and_bad_files(tmp_path: Path) -> None:
+    from np_throw.sysid.throws import diagnose_throws, read_throws
+
+    path = write_throw_set(tmp_path, 10, 6, [])
+    rep = diagnose_throws(read_throws(path), load_config(None, ["sysid.throw_scan_points=9"]), tmp_path / "o",
+                          progress=False)
+    assert rep["effect"] is None
+    import pandas as pd
+
+    df = pd.read_csv(path)
+    df.drop(columns=["crossing_x"]).to_csv(tmp_path / "cols.csv", index=False)
+    with pytest.raises(LogError, match=r"cols.csv:1: .*missing \['crossing_x'\]"):
+        read_throws(tmp_path / "cols.csv")
+    bad = df.copy()
+    bad.loc[3, "mu_k"] = float("nan")
+    bad.to_csv(tmp_path / "nan.csv", index=False)
+    with pytest.raises(LogError, match=r"nan.csv:5: mu_k is not a finite number"):
+        read_throws(tmp_path / "nan.csv")
+    bad = df.copy()
+    bad.loc[1, "trajectory"] = "missing/trajectory.csv"
+    bad.to_csv(tmp_path / "traj.csv", index=False)
+    with pytest.raises(LogError, match=r"traj.csv:3: trajectory 'missing/trajectory.csv'"):
+        read_throws(tmp_path / "traj.csv")

@@ -109,6 +109,11 @@ class ObjectConfig:
     mu_s: list[float] = _range(0.2, 1.0)  # static friction
     mu_k: list[float] = _range(0.2, 1.0)  # dynamic friction
     depth: float | None = None  # m, box depth out of plane; None: equal to width
+    # Model corrections (found by ``sysid diagnose-throws``; defaults leave the object as given):
+    mu_s_scale: float = 1.0  # simulated static friction = scale x the object's mu_s
+    mu_k_scale: float = 1.0  # simulated dynamic friction = scale x the object's mu_k
+    restitution: float = 0.0  # coefficient of restitution of the object's contacts (0: solref as set)
+    drag: float = 0.0  # N s^2 / m^2, quadratic air drag on the object, F = -drag |v| v
     # Estimation noise: the observed value is true + U(-nu, nu) per field (absolute units).
     estimate_noise: dict[str, float] = field(
         default_factory=lambda: {"mass": 0.0, "width": 0.0, "height": 0.0, "mu_s": 0.0, "mu_k": 0.0}
@@ -241,6 +246,9 @@ def validate_env_config(cfg: EnvConfig) -> None:
     _check(len(t.size) == 3 and all(v > 0 for v in t.size), "tray.size", f"needs 3 positive values, got {t.size}")
     _check(t.mass > 0, "tray.mass", f"must be > 0, got {t.mass}")
     _check(o.shape in ("box", "cylinder"), "object.shape", f"must be box or cylinder, got {o.shape!r}")
+    _check(o.mu_s_scale > 0 and o.mu_k_scale > 0, "object.mu_s_scale", "friction scales must be > 0")
+    _check(0 <= o.restitution < 1, "object.restitution", f"must be in [0, 1), got {o.restitution}")
+    _check(o.drag >= 0, "object.drag", f"must be >= 0, got {o.drag}")
     _check_range(o, "object", "width", positive=True, hi=min(t.size[0], t.size[1]))
     _check_range(o, "object", "height", positive=True)
     _check_range(o, "object", "mass", positive=True)
@@ -467,6 +475,8 @@ class SysidConfig:
     bic_threshold: float = 10.0  # ... and lower the BIC of the training fit by this much
     max_rounds: int = 3  # effects stack: each round runs on the model augmented so far
     scan_points: int = 9  # coarse scan of each candidate before the least-squares refinement
+    throw_scan_points: int = 33  # the same for diagnose-throws (crossing points respond to the
+    # object parameters unevenly: tumbling, slip onset), a denser scan finds the right basin
     max_iter: int = 25  # least-squares iterations
     window: float = 0.4  # s, time windows of the "where" report
     gain_samples: int = 128  # fit: random (stiffness, damping) sets tried in parallel
@@ -481,7 +491,7 @@ class SysidConfig:
             _check(getattr(self, name) > 0, f"sysid.{name}", f"must be > 0, got {getattr(self, name)}")
         _check(0 < self.holdout < 1, "sysid.holdout", f"must be in (0, 1), got {self.holdout}")
         _check(self.gain_factor > 1, "sysid.gain_factor", f"must be > 1, got {self.gain_factor}")
-        for name in ("max_rounds", "scan_points", "max_iter", "gain_samples"):
+        for name in ("max_rounds", "scan_points", "throw_scan_points", "max_iter", "gain_samples"):
             _check(int(getattr(self, name)) >= 1, f"sysid.{name}", "must be >= 1")
         e = self.excite
         _check(e.num_trajectories >= 1 and e.duration > 0 and e.rate > 0, "sysid.excite",

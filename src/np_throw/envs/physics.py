@@ -75,6 +75,13 @@ class BatchSim:
         self._apply_effects(cfg, n)
         self.mu_s = np.full(n, float(np.mean(cfg.object.mu_s)))
         self.mu_k = np.full(n, float(np.mean(cfg.object.mu_k)))
+        o = cfg.object  # model corrections, per simulation (sysid sets them per parameter set)
+        self.mu_s_scale = np.full(n, o.mu_s_scale)
+        self.mu_k_scale = np.full(n, o.mu_k_scale)
+        self.restitution = np.full(n, o.restitution)
+        self.drag = np.full(n, o.drag)
+        self._geom_solref = b.expand("geom_solref")
+        self._xfrc = b.bind("xfrc_applied")
         self.half_height = np.full(n, float(np.mean(cfg.object.height)) / 2)
         self.half_width = np.full(n, float(np.mean(cfg.object.width)) / 2)
         self._slipping = np.zeros(n, dtype=bool)
@@ -148,12 +155,20 @@ class BatchSim:
         self._geom_rbound[ids, g] = np.linalg.norm(aabb[:, 3:], axis=-1)
         self._body_mass[ids, body] = m
         self._body_inertia[ids, body] = object_inertia(o.shape, m, w, d, h)
-        self.mu_s[ids] = params["mu_s"]
-        self.mu_k[ids] = params["mu_k"]
+        self.mu_s[ids] = params["mu_s"] * self.mu_s_scale[ids]
+        self.mu_k[ids] = params["mu_k"] * self.mu_k_scale[ids]
+        self._geom_solref[ids, g, 1] = self._damping_ratio(self.restitution[ids])
         self.half_height[ids] = h / 2
         self.half_width[ids] = w / 2
         self._geom_friction[ids, g, 0] = params["mu_s"]
         self.batch.set_const(ids)
+
+    def _damping_ratio(self, e: np.ndarray) -> np.ndarray:
+        """Contact damping ratio giving restitution ``e`` (a damped spring bounces back with
+        e = exp(-zeta pi / sqrt(1 - zeta^2))); e = 0 keeps ``sim.solref``."""
+        e = np.asarray(e, dtype=np.float64)
+        ln = np.log(np.clip(e, 1e-9, 1.0))
+        return np.where(e > 0, -ln / np.sqrt(np.pi**2 + ln**2), self.cfg.sim.solref[1])
 
     def reset(self, ids: np.ndarray, q0: np.ndarray) -> None:
         """Put sims ``ids`` at joints ``q0`` [n, 3], at rest, the object centred on the tray."""
@@ -225,6 +240,11 @@ class BatchSim:
         for k0 in range(0, n_sub, chunk):
             ctrl = self._controls(q_ref[:, k0:k0 + chunk], qd_ref[:, k0:k0 + chunk])
             self._geom_friction[:, g, 0] = np.where(self._slipping, self.mu_k, self.mu_s)
+            if self.drag.any():  # quadratic air drag from the velocity at the chunk's start
+                v = self.qvel[:, self.idx.obj_dof[:2]]
+                f = -self.drag[:, None] * np.linalg.norm(v, axis=1, keepdims=True) * v
+                self._xfrc[:, self.idx.obj_body, 0] = f[:, 0]
+                self._xfrc[:, self.idx.obj_body, 2] = f[:, 1]
             try:
                 out = self.batch.rollout(chunk, control=ctrl, control_spec=CTRL_SPEC, record=RECORD)
             except mujoco.batch.SimulationError as err:

@@ -118,7 +118,7 @@ def cmd_diagnose_throws(args: argparse.Namespace, cfg: Config) -> None:
     """Find, name and fix the missing object effect."""
     from np_throw.sysid.throws import diagnose_throws, read_throws, throws_summary
 
-    rows = read_throws(args.measured)
+    rows = [t for path in args.measured for t in read_throws(path, args.plan)]
     t0 = time.time()
     rep = diagnose_throws(rows, cfg, args.out, progress=not args.quiet)
     rep["seconds"] = time.time() - t0
