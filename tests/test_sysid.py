@@ -260,6 +260,12 @@ def test_cli_excite_diagnose_and_load_model(tmp_path: Path) -> None:
     env_cfg = load_env_config(tmp_path / "d" / "model.yaml")
     assert env_cfg.robot.effects[0]["name"] == "lag"
     assert load_config(tmp_path / "d" / "model.yaml").env.robot.effects == env_cfg.robot.effects
+    fit = subprocess.run(run + ["fit", "--measured", str(tmp_path / "data" / "logs"), "--out", str(tmp_path / "f"),
+                                *over, "sysid.gain_samples=8", "sysid.max_iter=2"], capture_output=True, text=True)
+    assert fit.returncode == 0, fit.stderr
+    gains = json.loads((tmp_path / "f" / "fit.json").read_text())
+    assert gains["gap_after"]["combined"] <= gains["gap_before"]["combined"]
+    assert load_env_config(tmp_path / "f" / "model.yaml").robot.stiffness == pytest.approx(gains["stiffness"])
     bad = subprocess.run(run + ["diagnose", "--measured", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "x")],
                          capture_output=True, text=True)
     assert bad.returncode == 2 and "nope.csv: no such file" in bad.stderr
