@@ -26,7 +26,7 @@ from np_throw.sysid.dataset import Dataset
 from np_throw.sysid.effects import EFFECTS, effects_to_config, parse_effects
 from np_throw.sysid.fitting import Gap, arm_residuals, fit_effect, gap
 from np_throw.sysid.logs import RobotLog
-from np_throw.sysid.naming import Problem, Round, name_effects
+from np_throw.sysid.naming import Problem, Round, name_effects, named_lines
 from np_throw.sysid.where import where
 
 
@@ -120,21 +120,9 @@ def report(d: Diagnosis) -> dict:
 def summary_text(rep: dict) -> str:
     """A few lines for a human."""
     b, a = rep["gap_before"], rep["gap_after"]
-    lines = [f"where: {rep['where']['summary']}"]
-    if rep["effects"]:
-        for e in rep["effects"]:
-            vals = ", ".join(f"{k}={_fmt(v)} +- {_fmt(e['ci95'][k])}" for k, v in e["params"].items())
-            lines.append(f"missing effect: {e['effect']} ({vals})")
-    else:
-        lines.append("no missing effect found: no candidate shrinks the held-out gap significantly")
-    lines.append(f"held-out gap: position {b['pos_rms_rad']:.2e} -> {a['pos_rms_rad']:.2e} rad, velocity "
-                 f"{b['vel_rms_rad_s']:.2e} -> {a['vel_rms_rad_s']:.2e} rad/s "
-                 f"({100 * rep['gap_reduction']:.0f} % smaller)")
-    return "\n".join(lines)
-
-
-def _fmt(v: float | list[float]) -> str:
-    return "[" + ", ".join(f"{x:.4g}" for x in v) + "]" if isinstance(v, list) else f"{v:.4g}"
+    return "\n".join(named_lines(rep) + [
+        f"held-out gap: position {b['pos_rms_rad']:.2e} -> {a['pos_rms_rad']:.2e} rad, velocity "
+        f"{b['vel_rms_rad_s']:.2e} -> {a['vel_rms_rad_s']:.2e} rad/s ({100 * rep['gap_reduction']:.0f} % smaller)"])
 
 
 def write_outputs(d: Diagnosis, cfg: Config, out: str | Path) -> dict:

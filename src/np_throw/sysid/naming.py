@@ -90,3 +90,18 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
             break
     bar.close()
     return rounds, found, found_ci
+
+
+def named_lines(rep: dict) -> list[str]:
+    """Summary lines of a report: where, then each named effect with its intervals (or none)."""
+    lines = [f"where: {rep['where']['summary']}"]
+    for e in rep["effects"]:
+        vals = ", ".join(f"{k}={_fmt(v)} +- {_fmt(e['ci95'][k])}" for k, v in e["params"].items())
+        lines.append(f"missing effect: {e['effect']} ({vals})")
+    if not rep["effects"]:
+        lines.append("no missing effect found: no candidate shrinks the held-out gap significantly")
+    return lines
+
+
+def _fmt(v: float | list[float]) -> str:
+    return "[" + ", ".join(f"{x:.4g}" for x in v) + "]" if isinstance(v, list) else f"{v:.4g}"

@@ -37,7 +37,7 @@ from np_throw.sysid.diagnose import split  # noqa: E402
 from np_throw.sysid.effects import Effect, Param  # noqa: E402
 from np_throw.sysid.fitting import fit_effect  # noqa: E402
 from np_throw.sysid.logs import LogError  # noqa: E402
-from np_throw.sysid.naming import Problem, name_effects  # noqa: E402
+from np_throw.sysid.naming import Problem, name_effects, named_lines  # noqa: E402
 from np_throw.trajectory import read_trajectory, ur_to_planar  # noqa: E402
 
 THROW_COLUMNS = ["trajectory", "width", "height", "mass", "mu_s", "mu_k", "crossing_z", "crossing_x"]
@@ -323,16 +323,9 @@ def _plot(throws: list[Throw], before: np.ndarray, after: np.ndarray, path: Path
 
 def throws_summary(rep: dict) -> str:
     """A few lines for a human."""
-    lines = [f"where: {rep['where']['summary']}"]
-    if rep["effects"]:
-        for e in rep["effects"]:
-            vals = ", ".join(f"{k}={v:.4g} +- {e['ci95'][k]:.2g}" for k, v in e["params"].items())
-            lines.append(f"missing effect: {e['effect']} ({vals})")
-    else:
-        lines.append("no missing effect found: no candidate shrinks the held-out gap significantly")
     b, a = rep["gap_before"]["crossing_rms_m"], rep["gap_after"]["crossing_rms_m"]
-    lines.append(f"held-out crossing error: {b:.3f} -> {a:.3f} m RMS ({100 * rep['gap_reduction']:.0f} % smaller)")
-    return "\n".join(lines)
+    return "\n".join(named_lines(rep) + [
+        f"held-out crossing error: {b:.3f} -> {a:.3f} m RMS ({100 * rep['gap_reduction']:.0f} % smaller)"])
 
 
 def synthetic_throws(cfg: EnvConfig, n: int, seed: int, truth: list[tuple[ObjectEffect, np.ndarray]] = (),
