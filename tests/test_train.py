@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import torch
 
 from np_throw.evaluate import evaluate
 from np_throw.train import PROGRESS_COLUMNS
@@ -99,3 +100,28 @@ def test_plot_writes_learning_curves(tiny_run: Path, tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr[-2000:]
     png = tmp_path / "learning_curves.png"
     assert png.is_file() and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_curriculum_widens_from_the_easy_ranges(tmp_path: Path) -> None:
+    from np_throw.config import load_env_config
+    from np_throw.curriculum import Curriculum
+
+    full = load_env_config(None)
+    cur = Curriculum(full, str(ROOT / "configs" / "easy.yaml"), threshold=0.5, step=0.25)
+    assert full.target.r == [1.6, 2.0] and full.object.mass == [0.5, 0.5]  # level 0: the easy ranges
+    assert not cur.update(0.4) and cur.level == 0.0
+    assert cur.update(0.6) and cur.level == 0.25
+    assert full.target.r == pytest.approx([1.6 - 0.25 * 0.1, 2.0 + 0.25 * 1.5])
+    for _ in range(5):
+        cur.update(0.9)
+    assert cur.level == 1.0 and full.target.r == pytest.approx([1.5, 3.5]) and full.object.mass == [0.1, 1.0]
+
+    run_dir = tmp_path / "cur"
+    res = run("np_throw.train", "--config", "configs/tiny.yaml", "--run-dir", str(run_dir),
+              "train.curriculum=configs/easy.yaml", "train.curriculum_threshold=0.0", "train.curriculum_step=0.5",
+              "train.total_frames=384")
+    assert res.returncode == 0, res.stderr
+    levels = pd.read_csv(run_dir / "progress.csv")["curriculum_level"].tolist()
+    assert levels == [0.0, 0.5, 1.0]
+    ck = torch.load(run_dir / "latest.pt", weights_only=False)
+    assert ck["curriculum_level"] == 1.0 and ck["config"]["env"]["target"]["r"] == [1.5, 3.5]

@@ -416,6 +416,10 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # torch device for the networks (cuda when present and asked)
     checkpoint_every: int = 1  # iterations between checkpoints
+    curriculum: str | None = None  # env YAML of an easy start distribution (e.g. configs/easy.yaml):
+    # the sampling ranges widen from it to the env's own (np_throw.curriculum); None: no curriculum
+    curriculum_threshold: float = 0.8  # widen after an iteration with at least this training success
+    curriculum_step: float = 0.1  # fraction of the way to the full ranges per widening
 
     def validate(self) -> TrainConfig:
         """Raise ConfigError naming the first bad field; return self."""
@@ -428,6 +432,7 @@ class TrainConfig:
                f"must be adaptive or fixed, got {self.lr_schedule!r}")
         _check(all(int(h) >= 1 for h in self.actor_hidden + self.critic_hidden), "train.actor_hidden",
                "layer widths must be >= 1")
+        _check(0 < self.curriculum_step <= 1, "train.curriculum_step", f"must be in (0, 1], got {self.curriculum_step}")
         _check(self.device == "cpu" or self.device.startswith("cuda"), "train.device",
                f"must be cpu or cuda[:i], got {self.device!r}")
         return self

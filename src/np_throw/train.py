@@ -11,6 +11,7 @@ continues a killed run from ``latest.pt``.
 from __future__ import annotations
 
 import argparse
+import copy
 import math
 import os
 import sys
@@ -30,6 +31,7 @@ from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from np_throw.config import Config, apply_overrides, from_dict, load_config, to_dict
+from np_throw.curriculum import Curriculum
 from np_throw.envs import make_env
 from np_throw.modules import make_actor, make_critic
 
@@ -40,7 +42,7 @@ MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "68719476736", 
 PROGRESS_COLUMNS = [
     "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
     "success_rate", "mean_error_m", "loss_objective", "loss_critic", "loss_entropy", "kl", "entropy", "lr",
-    "action_std",
+    "action_std", "curriculum_level",
 ]
 
 
@@ -68,7 +70,8 @@ class Trainer:
         t = cfg.train
         torch.manual_seed(t.seed)
         self.device = resolve_device(t.device)
-        self.env = make_env(cfg.env, num_envs=t.num_envs, seed=t.seed)
+        self.env = make_env(copy.deepcopy(cfg.env), num_envs=t.num_envs, seed=t.seed)  # own copy: a
+        # curriculum edits its ranges, the saved config keeps the run's
         self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device)
         self.critic = make_critic(self.env, t.critic_hidden, self.device)
         self.gae = GAE(gamma=t.gamma, lmbda=t.lmbda, value_network=self.critic, average_gae=False)
@@ -79,6 +82,8 @@ class Trainer:
         self.lr = t.lr
         self.iteration, self.frames, self.wall = 0, 0, 0.0
         self.best_success = -1.0
+        self.curriculum = (Curriculum(self.env.base_env.cfg, t.curriculum, t.curriculum_threshold, t.curriculum_step)
+                           if t.curriculum else None)
 
     # ------------------------------------------------------------ checkpoints
 
@@ -89,6 +94,7 @@ class Trainer:
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "optim": self.optim.state_dict(),
             "vecnorm": None if vn is None else vn.state_dict(), "iteration": self.iteration, "frames": self.frames,
             "wall": self.wall, "lr": self.lr, "best_success": self.best_success, "config": to_dict(self.cfg),
+            "curriculum_level": self.level,
         }
 
     def save(self, name: str) -> Path:
@@ -110,6 +116,14 @@ class Trainer:
             vn.load_state_dict(ck["vecnorm"])
         self.iteration, self.frames, self.wall = ck["iteration"], ck["frames"], ck["wall"]
         self.lr, self.best_success = ck["lr"], ck["best_success"]
+        if self.curriculum is not None:
+            self.curriculum.level = float(ck.get("curriculum_level", 0.0))
+            self.curriculum.apply()
+
+    @property
+    def level(self) -> float:
+        """Curriculum level (1: the full distribution, also without a curriculum)."""
+        return 1.0 if self.curriculum is None else self.curriculum.level
 
     # ------------------------------------------------------------ one iteration
 
@@ -201,10 +215,13 @@ class Trainer:
                 t_iter = now
                 std = float(self.actor.module[0].module.log_std.clamp(-5.0, 2.0).exp().mean())
                 row = {"iteration": self.iteration, "frames": self.frames, "wall_time_s": round(self.wall, 2),
-                       "frames_per_s": round(fps, 1), **stats, **losses, "lr": self.lr, "action_std": std}
+                       "frames_per_s": round(fps, 1), **stats, **losses, "lr": self.lr, "action_std": std,
+                       "curriculum_level": self.level}
                 self.append_progress(row)
                 sr = stats["success_rate"]
-                if not math.isnan(sr) and sr > self.best_success:
+                if self.curriculum is not None and self.curriculum.update(sr):
+                    print(f"curriculum: level {self.curriculum.level:.2f}", flush=True)
+                if self.level >= 1.0 and not math.isnan(sr) and sr > self.best_success:  # full distribution only
                     self.best_success = sr
                     self.save("best.pt")
                 if self.iteration % t.checkpoint_every == 0:
