@@ -181,8 +181,11 @@ class Trainer:
         }
 
     def append_progress(self, row: dict[str, float]) -> None:
-        """One row per iteration in progress.csv (header on the first)."""
+        """One row per iteration in progress.csv (header on the first; a file from an older
+        version with fewer columns is rewritten with the current ones)."""
         path = self.run_dir / "progress.csv"
+        if path.exists() and pd.read_csv(path, nrows=0).columns.tolist() != PROGRESS_COLUMNS:
+            pd.read_csv(path).reindex(columns=PROGRESS_COLUMNS).to_csv(path, index=False)
         pd.DataFrame([row], columns=PROGRESS_COLUMNS).to_csv(path, mode="a", header=not path.exists(), index=False)
 
     # ------------------------------------------------------------ loop
