@@ -69,7 +69,7 @@ def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True, plan: Pla
         candidates=EFFECTS,
         fit=lambda eff, found: fit_effect(arm_residuals(train, sim, base, sc), eff, sc, found),
         heldout=lambda found: gap(test, sim, base + found, sc)[0],
-        train_rss=lambda found: _train_residual_rss(train, sim, base + found, sc),
+        train_rss=lambda found: float((arm_residuals(train, sim, base + found, sc)([], np.zeros((0, 1))) ** 2).sum()),
     )
     rounds, found, found_ci = name_effects(problem, sc, len(PLANAR_JOINTS), progress)
     gb = gap(test, sim, base, sc)[0]
@@ -80,12 +80,6 @@ def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True, plan: Pla
                      [ds.logs[i].name for i in te_idx], where(ds, qb_all, qdb_all, sc),
                      where(ds, qa_all, qda_all, sc), gb, ga,
                      sims={"ds": ds, "before": (qb_all, qdb_all), "after": (qa_all, qda_all), "test": te_idx})
-
-
-def _train_residual_rss(ds: Dataset, sim: ArmSim, model: EffectList, sc) -> float:
-    q, qd = ds.simulate(sim, [(e, np.asarray(p)[None]) for e, p in model], 1)
-    r = ds.residual_vector(q, qd, sc.pos_scale, sc.vel_scale)[:, 0]
-    return float(r @ r)
 
 
 def augmented_config(cfg: Config, d: Diagnosis) -> dict:
