@@ -42,18 +42,24 @@ class Fit:
     bic: float
 
 
+def split_columns(free: list[Effect], x: np.ndarray) -> EffectList:
+    """Stacked parameter columns x [k, P] (or [k]) -> (effect, parameters [P, k_e]) per effect."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x[:, None] if x.ndim == 1 else x
+    out, i = [], 0
+    for eff in free:
+        out.append((eff, x[i:i + eff.size(3)].T))
+        i += eff.size(3)
+    return out
+
+
 def residuals(ds: Dataset, sim: ArmSim, base: EffectList, free: list[Effect], x: np.ndarray,
               cfg: SysidConfig) -> np.ndarray:
     """Residual matrix [m, P] for parameter columns x [k, P] of the ``free`` effects (their
     parameters stacked in order) on top of the fixed model ``base``."""
     x = np.asarray(x, dtype=np.float64)
     x = x[:, None] if x.ndim == 1 else x
-    effects = [(e, np.asarray(p)[None]) for e, p in base]
-    i = 0
-    for eff in free:
-        k = eff.size(3)
-        effects.append((eff, x[i:i + k].T))
-        i += k
+    effects = [(e, np.asarray(p)[None]) for e, p in base] + split_columns(free, x)
     q, qd = ds.simulate(sim, effects, x.shape[1])
     return ds.residual_vector(q, qd, cfg.pos_scale, cfg.vel_scale)
 
@@ -123,13 +129,9 @@ def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: Effect
         ci = Z95 * np.sqrt(np.clip(np.diag(s2 * np.linalg.pinv(jac.T @ jac)), 0.0, None))
     except np.linalg.LinAlgError:
         ci = np.full(x.size, np.inf)
-    parts, cis, i = [], [], 0
-    for e in free:
-        parts.append(x[i:i + e.size(3)])
-        cis.append(ci[i:i + e.size(3)])
-        i += e.size(3)
-    refit = [(e, p) for e, p in zip(free[:-1], parts[:-1], strict=True)]
-    return Fit(effect, parts[-1], cis[-1], refit, cis[:-1], rss, m, bic(rss, m, k))
+    parts = [(e, p[0]) for e, p in split_columns(free, x)]
+    cis = [p[0] for _, p in split_columns(free, ci)]
+    return Fit(effect, parts[-1][1], cis[-1], parts[:-1], cis[:-1], rss, m, bic(rss, m, k))
 
 
 def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, lo: np.ndarray,

@@ -35,7 +35,7 @@ from np_throw.envs.physics import BatchSim  # noqa: E402
 from np_throw.sysid.dataset import hermite  # noqa: E402
 from np_throw.sysid.diagnose import split  # noqa: E402
 from np_throw.sysid.effects import Effect, Param  # noqa: E402
-from np_throw.sysid.fitting import fit_effect  # noqa: E402
+from np_throw.sysid.fitting import fit_effect, split_columns  # noqa: E402
 from np_throw.sysid.logs import LogError  # noqa: E402
 from np_throw.sysid.naming import Problem, name_effects, named_lines  # noqa: E402
 from np_throw.trajectory import read_trajectory, ur_to_planar  # noqa: E402
@@ -229,13 +229,9 @@ def _gap(sim: ThrowSim, effects: list) -> ThrowGap:
 
 
 def _residuals(sim: ThrowSim, free: list[Effect], x: np.ndarray) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float64)
-    x = x[:, None] if x.ndim == 1 else x
-    effects, i = [], 0
-    for eff in free:
-        effects.append((eff, x[i:i + eff.size(3)].T))
-        i += eff.size(3)
-    return ((sim.crossing(effects, x.shape[1]) - sim.x_meas[None]) / POS_SCALE).T
+    effects = split_columns(free, x)
+    num = effects[0][1].shape[0] if effects else 1
+    return ((sim.crossing(effects, num) - sim.x_meas[None]) / POS_SCALE).T
 
 
 def diagnose_throws(throws: list[Throw], cfg: Config, out: str | Path, progress: bool = True) -> dict:
