@@ -66,7 +66,7 @@ def ur_to_planar(q_ur: np.ndarray, plan: PlanConfig) -> np.ndarray:
     return np.asarray(q_ur, dtype=np.float64)[..., list(UR_PLANAR)] - np.asarray(plan.ur_offset)
 
 
-def _rates_to_ur(x: np.ndarray) -> np.ndarray:
+def rates_to_ur(x: np.ndarray) -> np.ndarray:
     """Joint rates [..., 3] -> [..., 6] (held joints at rest)."""
     out = np.zeros((*x.shape[:-1], N_UR))
     out[..., list(UR_PLANAR)] = x
@@ -120,8 +120,8 @@ def upsample(q0: np.ndarray, actions: np.ndarray, env_cfg: EnvConfig, plan: Plan
     full[:, :, 0] = q0[:, None]
     full[..., active] = cmd
     time = np.arange(cmd.shape[1]) / plan.rate
-    return [Trajectory(time=time, q=planar_to_ur(f[:, 0], plan), qd=_rates_to_ur(f[:, 1]),
-                       qdd=_rates_to_ur(f[:, 2]), jerk=_rates_to_ur(f[:, 3])) for f in full]
+    return [Trajectory(time=time, q=planar_to_ur(f[:, 0], plan), qd=rates_to_ur(f[:, 1]),
+                       qdd=rates_to_ur(f[:, 2]), jerk=rates_to_ur(f[:, 3])) for f in full]
 
 
 def _brake(x: torch.Tensor, integ: JerkIntegrator, plan: PlanConfig) -> list[torch.Tensor]:

@@ -103,17 +103,14 @@ class BatchSim:
                 model_effects = True
         self.kp, self.kd = params.kp, params.kd
         if model_effects:
-            b, dof = self.batch, self.idx.arm_dof
-            bias = b.expand("actuator_biasprm")
-            bias[:, :, 1], bias[:, :, 2] = -params.kp, -params.kd
-            b.expand("dof_frictionloss")[:, dof] = params.frictionloss
-            b.expand("dof_damping")[:, dof] = params.damping
+            b = self.batch
+            views = {"actuator_biasprm": b.expand("actuator_biasprm"), "dof_frictionloss": b.expand("dof_frictionloss"),
+                     "dof_damping": b.expand("dof_damping"), "body_mass": self._body_mass,
+                     "body_inertia": self._body_inertia}  # the last two are already expanded for the object
             tray = int(self.model.body("tray").id)
-            m0 = float(self.model.body_mass[tray])
-            m = np.maximum(m0 + params.payload, 1e-3)
-            self._body_mass[:, tray] = m
-            self._body_inertia[:, tray] = self.model.body_inertia[tray] * (m / m0)[:, None]
-            b.set_const(np.arange(n))
+            params.write(views, self.idx.arm_dof, tray, float(self.model.body_mass[tray]),
+                         self.model.body_inertia[tray])
+            self.batch.set_const(np.arange(n))
 
     # ------------------------------------------------------------ state access
 

@@ -12,9 +12,9 @@ import mujoco
 import mujoco.batch  # noqa: F401  (registers mujoco.batch)
 import numpy as np
 
-from np_throw.config import EnvConfig
+from np_throw.config import PLANAR_JOINTS, EnvConfig
 from np_throw.envs.model import build_model
-from np_throw.sysid.effects import Effect, ModelParams
+from np_throw.sysid.effects import ARM_FIELDS, Effect, ModelParams
 
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
 
@@ -29,14 +29,14 @@ class ArmSim:
         self.model = build_model(cfg, with_object=False)
         self.dt = float(self.model.opt.timestep)
         self.tray = int(self.model.body("tray").id)
+        self.dof = np.array([int(self.model.joint(j).dofadr[0]) for j in PLANAR_JOINTS])
         self.sensors = {self.model.sensor(i).name: int(self.model.sensor(i).adr[0]) for i in range(self.model.nsensor)}
         self._batches: dict[int, tuple] = {}
 
     def _batch(self, n: int) -> tuple:
         if n not in self._batches:
             b = mujoco.batch.Batch(self.model, n, self.cfg.sim.nthread, persistent=True)
-            self._batches[n] = (b, b.expand("actuator_biasprm"), b.expand("dof_frictionloss"),
-                                 b.expand("dof_damping"), b.expand("body_mass"), b.expand("body_inertia"))
+            self._batches[n] = (b, {f: b.expand(f) for f in ARM_FIELDS})
         return self._batches[n]
 
     def simulate(self, q_ref: np.ndarray, qd_ref: np.ndarray, q0: np.ndarray, qd0: np.ndarray,
@@ -68,15 +68,9 @@ class ArmSim:
                 q_ref, qd_ref = eff.filter(q_ref, qd_ref, p, state, self.dt)
             else:
                 eff.apply(params, p)
-        b, bias, fric, damp, mass, inertia = self._batch(s)
-        bias[:, :, 1] = -params.kp
-        bias[:, :, 2] = -params.kd
-        fric[:] = params.frictionloss
-        damp[:] = params.damping
-        m0 = float(self.model.body_mass[self.tray])
-        m_tray = np.maximum(m0 + params.payload, 1e-3)
-        mass[:, self.tray] = m_tray
-        inertia[:, self.tray] = self.model.body_inertia[self.tray] * (m_tray / m0)[:, None]
+        b, views = self._batch(s)
+        params.write(views, self.dof, self.tray, float(self.model.body_mass[self.tray]),
+                     self.model.body_inertia[self.tray])
         ids = np.arange(s)
         b.set_const(ids)
         b.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)

@@ -72,8 +72,7 @@ def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True, plan: Pla
         train_rss=lambda found: float((arm_residuals(train, sim, base + found, sc)([], np.zeros((0, 1))) ** 2).sum()),
     )
     rounds, found, found_ci = name_effects(problem, sc, len(PLANAR_JOINTS), progress)
-    gb = gap(test, sim, base, sc)[0]
-    ga = gap(test, sim, base + found, sc)[0]
+    gb, ga = rounds[0].gap_before, rounds[-1].gap_after
     _, qb_all, qdb_all = gap(ds, sim, base, sc)
     _, qa_all, qda_all = gap(ds, sim, base + found, sc)
     return Diagnosis(rounds, base, found, found_ci, [ds.logs[i].name for i in tr_idx],

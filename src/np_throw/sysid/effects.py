@@ -53,6 +53,24 @@ class ModelParams:
                    payload=np.zeros(num_sims))
 
 
+    def write(self, views: dict[str, np.ndarray], dof: np.ndarray, tray: int, tray_mass: float,
+              tray_inertia: np.ndarray) -> None:
+        """Write into a ``mujoco.batch`` model's per-sim arrays (``Batch.expand`` views keyed by
+        field: actuator_biasprm, dof_frictionloss, dof_damping, body_mass, body_inertia) at the
+        arm's dofs ``dof``; the payload adds to the tray body (inertia scaled with the mass).
+        Call ``Batch.set_const`` afterwards."""
+        views["actuator_biasprm"][:, :, 1] = -self.kp
+        views["actuator_biasprm"][:, :, 2] = -self.kd
+        views["dof_frictionloss"][:, dof] = self.frictionloss
+        views["dof_damping"][:, dof] = self.damping
+        m = np.maximum(tray_mass + self.payload, 1e-3)
+        views["body_mass"][:, tray] = m
+        views["body_inertia"][:, tray] = np.asarray(tray_inertia) * (m / tray_mass)[:, None]
+
+
+ARM_FIELDS = ("actuator_biasprm", "dof_frictionloss", "dof_damping", "body_mass", "body_inertia")  # ModelParams.write
+
+
 class Effect:
     """Base class: a named model change with parameters ``params``."""
 

@@ -23,7 +23,7 @@ from np_throw.config import EnvConfig, ExciteConfig, PlanConfig, SyntheticConfig
 from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.dataset import hermite
 from np_throw.sysid.logs import RobotLog
-from np_throw.trajectory import UR_PLANAR, planar_to_ur
+from np_throw.trajectory import planar_to_ur, rates_to_ur
 
 MAX_DRAWS = 50  # attempts per trajectory to avoid touching the stand or floor
 
@@ -40,13 +40,7 @@ class Stream:
 
     def ur(self, plan: PlanConfig) -> tuple[np.ndarray, ...]:
         """q, qd, qdd, jerk [K, 6] in UR joint order and angles (the other joints held)."""
-        return (planar_to_ur(self.q, plan), *(_rates_to_ur(x) for x in (self.qd, self.qdd, self.jerk)))
-
-
-def _rates_to_ur(x: np.ndarray) -> np.ndarray:
-    out = np.zeros((*x.shape[:-1], 6))
-    out[..., list(UR_PLANAR)] = x
-    return out
+        return (planar_to_ur(self.q, plan), *(rates_to_ur(x) for x in (self.qd, self.qdd, self.jerk)))
 
 
 def min_jerk(delta: float, duration: float, tau: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -138,12 +132,12 @@ def simulate_logs(streams: list[Stream], sim: ArmSim, syn: SyntheticConfig, effe
         states_qd = np.concatenate([np.zeros((1, 3)), qds[i]])
         tk = np.arange(k + 1) * sim.dt
         q_meas = planar_to_ur(np.stack([np.interp(t, tk, states_q[:, j]) for j in range(3)], axis=1), plan)
-        qd_meas = _rates_to_ur(np.stack([np.interp(t, tk, states_qd[:, j]) for j in range(3)], axis=1))
+        qd_meas = rates_to_ur(np.stack([np.interp(t, tk, states_qd[:, j]) for j in range(3)], axis=1))
         q_meas += rng.normal(0.0, syn.noise_q, q_meas.shape)
         qd_meas += rng.normal(0.0, syn.noise_qd, qd_meas.shape)
         q_cmd, qd_cmd = hermite(s.time, s.q, s.qd, t)
         jerk = np.stack([np.interp(t, s.time, s.jerk[:, u]) for u in range(3)], axis=1)
-        q_cmd, qd_cmd, jerk = planar_to_ur(q_cmd, plan), _rates_to_ur(qd_cmd), _rates_to_ur(jerk)
+        q_cmd, qd_cmd, jerk = planar_to_ur(q_cmd, plan), rates_to_ur(qd_cmd), rates_to_ur(jerk)
         name = names[i] if names else f"synthetic_{i:02d}"
         logs.append(RobotLog(name, t, q_meas, qd_meas, q_cmd, qd_cmd, jerk))
     return logs

@@ -38,7 +38,7 @@ from np_throw.sysid.effects import Effect, Param  # noqa: E402
 from np_throw.sysid.fitting import fit_effect, split_columns  # noqa: E402
 from np_throw.sysid.logs import LogError  # noqa: E402
 from np_throw.sysid.naming import Problem, name_effects, named_lines  # noqa: E402
-from np_throw.trajectory import read_trajectory, ur_to_planar  # noqa: E402
+from np_throw.trajectory import UR_PLANAR, read_trajectory, ur_to_planar  # noqa: E402
 
 THROW_COLUMNS = ["trajectory", "width", "height", "mass", "mu_s", "mu_k", "crossing_z", "crossing_x"]
 OBJECT_FIELDS = ("width", "height", "mass", "mu_s", "mu_k")
@@ -144,7 +144,7 @@ def read_throws(path: str | Path, plan: PlanConfig | None = None) -> list[Throw]
         except (ValueError, FileNotFoundError) as err:
             raise LogError(f"{path}:{line}: trajectory {row['trajectory']!r}: {err}") from None
         out.append(Throw(f"{path.stem}:{line}", traj.time - traj.time[0], ur_to_planar(traj.q, plan),
-                         traj.qd[:, 1:4], {f: float(row[f]) for f in OBJECT_FIELDS},
+                         traj.qd[:, list(UR_PLANAR)], {f: float(row[f]) for f in OBJECT_FIELDS},
                          float(row["crossing_z"]), float(row["crossing_x"])))
     return out
 
@@ -188,8 +188,7 @@ class ThrowSim:
             eff.apply_sim(sim, np.repeat(np.broadcast_to(p, (num_sets, eff.size(3))), n, axis=0))
         objs = {f: np.tile([t.obj[f] for t in self.throws], num_sets) for f in OBJECT_FIELDS}
         sim.set_objects(ids, objs)
-        sim.reset(ids, np.tile(self.q_ref[:, 0], (num_sets, 1)))
-        sim._xfrc[:] = 0.0
+        sim.reset(ids, np.tile(self.q_ref[:, 0], (num_sets, 1)))  # also clears the drag forces
         rec, _ = sim.step(np.tile(self.q_ref, (num_sets, 1, 1)), np.tile(self.qd_ref, (num_sets, 1, 1)))
         x = crossing_x(rec.obj_pos, rec.tray_contact, np.tile(self.z, num_sets))
         return x.reshape(num_sets, n)
@@ -251,7 +250,7 @@ def diagnose_throws(throws: list[Throw], cfg: Config, out: str | Path, progress:
     allsim = ThrowSim(cfg.env, throws)
     before = allsim.crossing([], 1)[0]
     after = allsim.crossing([(e, np.asarray(p)[None]) for e, p in found], 1)[0]
-    g0, g1 = _gap(test, []), _gap(test, found)
+    g0, g1 = rounds[0].gap_before, rounds[-1].gap_after
     named = [{"effect": e.name, "params": e.to_dict(p, 3), "ci95": e.to_dict(c, 3)}
              for (e, p), c in zip(found, found_ci, strict=True)]
     rep = {
@@ -344,7 +343,7 @@ def synthetic_throws(cfg: EnvConfig, n: int, seed: int, truth: list[tuple[Object
     mu_s = rng.uniform(0.3, 1.0, n)
     objs = [{"width": rng.uniform(0.06, 0.14), "height": rng.uniform(0.05, 0.12), "mass": rng.uniform(0.2, 0.8),
              "mu_s": mu_s[i], "mu_k": rng.uniform(0.2, 1.0) * mu_s[i]} for i in range(n)]
-    throws = [Throw(f"synthetic:{i}", tr.time, ur_to_planar(tr.q, plan), tr.qd[:, 1:4], objs[i], 0.5, 0.0)
+    throws = [Throw(f"synthetic:{i}", tr.time, ur_to_planar(tr.q, plan), tr.qd[:, list(UR_PLANAR)], objs[i], 0.5, 0.0)
               for i, tr in enumerate(trajs)]
     x = ThrowSim(cfg, throws).crossing([(e, np.asarray(p)[None]) for e, p in truth], 1)[0]
     for t, xi in zip(throws, x, strict=True):
