@@ -80,6 +80,7 @@ train:                       # the paper's PPO (rl-games) settings
   minibatch_size: 16384
   clip: 0.2
   critic_coef: 2.0
+  reward_scale: 1.0
   entropy_coef: 0.0
   gamma: 0.995
   lmbda: 0.95

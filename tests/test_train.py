@@ -125,3 +125,17 @@ def test_curriculum_widens_from_the_easy_ranges(tmp_path: Path) -> None:
     assert levels == [0.0, 0.5, 1.0]
     ck = torch.load(run_dir / "latest.pt", weights_only=False)
     assert ck["curriculum_level"] == 1.0 and ck["config"]["env"]["target"]["r"] == [1.5, 3.5]
+
+
+def test_reward_scale_scales_what_ppo_sees_not_the_logged_return(tmp_path: Path) -> None:
+    from np_throw.config import load_config
+    from np_throw.train import Trainer
+
+    scale = 0.01
+    trainer = Trainer(load_config(ROOT / "configs" / "tiny.yaml", [f"train.reward_scale={scale}"]), tmp_path)
+    td = trainer.env.rollout(4, trainer.actor, break_when_any_done=False)
+    reward = td["next", "reward"].squeeze(-1)
+    ret = td["next", "episode_reward"].squeeze(-1)
+    step_return = torch.diff(ret, dim=-1, prepend=torch.zeros_like(ret[..., :1]))
+    assert reward.abs().max() > 0
+    assert torch.allclose(reward, scale * step_return, rtol=1e-4, atol=1e-6)

@@ -408,6 +408,8 @@ class TrainConfig:
     minibatch_size: int = 16384
     clip: float = 0.2  # PPO ratio clip
     critic_coef: float = 2.0
+    reward_scale: float = 1.0  # the env's rewards x this before GAE and the critic (a TorchRL
+    # RewardScaling transform; progress.csv still logs the unscaled returns)
     entropy_coef: float = 0.0
     gamma: float = 0.995
     lmbda: float = 0.95
@@ -425,7 +427,7 @@ class TrainConfig:
         """Raise ConfigError naming the first bad field; return self."""
         for name in ("num_envs", "horizon", "total_frames", "epochs", "minibatch_size", "checkpoint_every"):
             _check(int(getattr(self, name)) >= 1, f"train.{name}", f"must be >= 1, got {getattr(self, name)}")
-        for name in ("lr", "kl_target", "clip", "lr_min", "lr_max"):
+        for name in ("lr", "kl_target", "clip", "lr_min", "lr_max", "reward_scale"):
             _check(getattr(self, name) > 0, f"train.{name}", f"must be > 0, got {getattr(self, name)}")
         _check(0 < self.gamma <= 1 and 0 < self.lmbda <= 1, "train.gamma", "gamma and lmbda must be in (0, 1]")
         _check(self.lr_schedule in ("adaptive", "fixed"), "train.lr_schedule",

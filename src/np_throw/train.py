@@ -25,7 +25,7 @@ import yaml
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import TransformedEnv
-from torchrl.envs.transforms import VecNormV2
+from torchrl.envs.transforms import RewardScaling, VecNormV2
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
@@ -72,6 +72,8 @@ class Trainer:
         self.device = resolve_device(t.device)
         self.env = make_env(copy.deepcopy(cfg.env), num_envs=t.num_envs, seed=t.seed)  # own copy: a
         # curriculum edits its ranges, the saved config keeps the run's
+        if t.reward_scale != 1.0:  # after RewardSum: episode returns are logged unscaled
+            self.env.append_transform(RewardScaling(loc=0.0, scale=t.reward_scale))
         self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device)
         self.critic = make_critic(self.env, t.critic_hidden, self.device)
         self.gae = GAE(gamma=t.gamma, lmbda=t.lmbda, value_network=self.critic, average_gae=False)
