@@ -1,10 +1,13 @@
-# The 2-core CPU recipe (work in progress: see docs/training.md for its measured curve).
+# The 2-core CPU recipe (run 3 of docs/training.md; far from the issue's 95 % goal).
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
-# 1024 envs, [256, 256, 128] networks (the learner, not the physics, bounds CPU training
-# at the paper's size), otherwise the paper's PPO settings.
+# a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
+# while episodes grew, runs 1-2), 1024 envs, [256, 256, 128] networks (the learner, not the
+# physics, bounds CPU training at the paper's size), otherwise the paper's PPO settings.
 env:
   sim:
     timestep: 0.002
+  reward:
+    crossing: 300.0
 train:
   num_envs: 1024
   horizon: 64

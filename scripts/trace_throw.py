@@ -1,6 +1,6 @@
 """One deterministic throw of a checkpoint, step by step: ``python scripts/trace_throw.py``.
 
-    python scripts/trace_throw.py --checkpoint checkpoints/cpu_cross300_seed0.pt --target 3.0 0.25
+    python scripts/trace_throw.py --checkpoint checkpoints/cpu_seed0.pt --target 3.0 0.25
 
 Prints, per 20 Hz policy step, the action, the commanded joint velocities, the tray pitch,
 the tray's and the object's world velocity (x, z and speed), their positions, whether the
@@ -24,7 +24,7 @@ from np_throw.evaluate import Policy
 def main() -> None:
     """Run one throw and print its trace."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--checkpoint", default="checkpoints/cpu_cross300_seed0.pt")
+    ap.add_argument("--checkpoint", default="checkpoints/cpu_seed0.pt")
     ap.add_argument("--target", type=float, nargs=2, default=[3.0, 0.25], metavar=("R", "Z"))
     ap.add_argument("--object", type=float, nargs=5, default=[0.55, 0.125, 0.15, 0.6, 0.6],
                     metavar=("MASS", "WIDTH", "HEIGHT", "MU_S", "MU_K"))

@@ -21,7 +21,7 @@ from np_throw.safety import SafetyError, check_clearance, check_ee_speed, check_
 from np_throw.trajectory import Trajectory, planar_to_ur, read_trajectory, ur_to_planar
 
 ROOT = Path(__file__).resolve().parents[1]
-CHECKPOINT = ROOT / "checkpoints" / "cpu_cross300_seed0.pt"
+CHECKPOINT = ROOT / "checkpoints" / "cpu_seed0.pt"
 PLAN = PlanConfig()
 HOME = np.array([-math.pi / 4, math.pi / 2, -math.pi / 4])
 
@@ -232,7 +232,7 @@ def test_export_layout(result, tmp_path):
     for key in ("success", "crossing_error_m", "release_time_s", "release_velocity_m_s", "max_ee_speed_m_s",
                 "throw_time_s", "min_clearance_m"):
         assert key in s["predicted"]
-    assert len(s["config_hash"]) == 16 and s["policy"]["checkpoint"].endswith("cpu_cross300_seed0.pt")
+    assert len(s["config_hash"]) == 16 and s["policy"]["checkpoint"].endswith("cpu_seed0.pt")
 
 
 def test_export_refuses_when_nothing_passed(result, tmp_path):

@@ -9,7 +9,7 @@ import pandas as pd
 from np_throw.config import PlanConfig
 from np_throw.table3 import OBJECTS, PAPER, TARGETS, table3
 
-CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "cpu_cross300_seed0.pt"
+CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "cpu_seed0.pt"
 
 
 def test_table3_small(tmp_path):

@@ -110,12 +110,14 @@ def upsample(q0: np.ndarray, actions: np.ndarray, env_cfg: EnvConfig, plan: Plan
         chunks.append(cmd)
         x = cmd[:, -1, :3].float().double()  # the env keeps its command (and so its state) in float32
     chunks += _brake(x, integ, plan)
-    cmd = torch.cat(chunks, 1)[:, ::every]
-    if float(cmd[:, -1, 1].abs().max()) < plan.rest_speed:  # braked: one more sample exactly at rest
-        rest = torch.zeros_like(cmd[:, -1:])
-        rest[:, :, 0] = cmd[:, -1:, 0]
-        cmd = torch.cat([cmd, rest], 1)
-    cmd = cmd.numpy()  # [N, T, 4, J]; a stream still moving at its end is refused by the safety gate
+    full_rate = torch.cat(chunks, 1)
+    cmd = full_rate[:, ::every]
+    # one more sample, exactly at rest for each stream that braked, judged at the full rate (the
+    # others repeat their last sample: a stream still moving at its end is refused by the gate)
+    braked = full_rate[:, -1, 1].abs().amax(-1) < plan.rest_speed
+    last = cmd[:, -1:].clone()
+    last[braked, :, 1:] = 0.0
+    cmd = torch.cat([cmd, last], 1).numpy()  # [N, T, 4, J]
     full = np.zeros((n, cmd.shape[1], 4, 3))
     full[:, :, 0] = q0[:, None]
     full[..., active] = cmd

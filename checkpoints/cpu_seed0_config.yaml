@@ -68,6 +68,7 @@ env:
     - -0.7853981633974483
     - 1.5707963267948966
     - -0.7853981633974483
+    effects: []
   tray:
     size:
     - 0.21
@@ -96,6 +97,10 @@ env:
     - 0.2
     - 1.0
     depth: null
+    mu_s_scale: 1.0
+    mu_k_scale: 1.0
+    restitution: 0.0
+    drag: 0.0
     estimate_noise:
       mass: 0.0
       width: 0.0
@@ -117,7 +122,7 @@ env:
     - 0.7853981633974483
     - 0.7853981633974483
   reward:
-    live_thrown: 10.0
+    live_thrown: 0.0
     position_error: -1.0
     velocity_to_target: 10.0
     success: 100.0
@@ -125,6 +130,8 @@ env:
     joint_acc: -0.1
     jerk: -0.01
     crossing: 300.0
+    landing: 0.0
+    landing_kernel_a: 1.0
     kernel_a: 4.0
     scale_penalties_by_success: true
   task:
@@ -135,7 +142,7 @@ env:
 train:
   num_envs: 1024
   horizon: 64
-  total_frames: 30000000
+  total_frames: 22020096
   actor_hidden:
   - 256
   - 256
@@ -154,6 +161,7 @@ train:
   minibatch_size: 16384
   clip: 0.2
   critic_coef: 2.0
+  reward_scale: 1.0
   entropy_coef: 0.0
   gamma: 0.995
   lmbda: 0.95
@@ -162,3 +170,40 @@ train:
   seed: 0
   device: cpu
   checkpoint_every: 1
+  curriculum: null
+  curriculum_threshold: 0.8
+  curriculum_step: 0.1
+sysid:
+  pos_scale: 0.001
+  vel_scale: 0.01
+  holdout: 0.3
+  min_improvement: 0.1
+  bic_threshold: 10.0
+  max_rounds: 3
+  scan_points: 9
+  throw_scan_points: 33
+  max_iter: 25
+  window: 0.4
+  gain_samples: 128
+  gain_factor: 3.0
+  seed: 0
+  excite:
+    num_trajectories: 13
+    duration: 3.2
+    rate: 500.0
+    amplitude:
+    - 0.1
+    - 0.7
+    segment_time:
+    - 0.15
+    - 1.0
+    centre_spread: 0.25
+    limit_fraction: 0.9
+    jerk_limit: 1000.0
+    seed: 0
+  synthetic:
+    log_rate: 20.0
+    jitter: 0.003
+    noise_q: 5.0e-05
+    noise_qd: 0.001
+    seed: 0
