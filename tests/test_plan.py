@@ -303,3 +303,17 @@ def test_gate_refuses_a_stream_that_does_not_end_at_rest():
     traj.qd[-1, 2] = 0.5
     (v,) = check_joints(traj, SafetyConfig())
     assert v.limit == "joint_velocity" and "elbow at the end" in v.where and v.time == pytest.approx(1.0)
+
+
+def test_each_braked_stream_ends_at_rest_whatever_the_others_do():
+    from np_throw.trajectory import upsample
+
+    env_cfg = load_env_config(None)
+    q0 = np.repeat(HOME[None], 2, 0)
+    actions = np.zeros((2, 4, 3))
+    actions[0, 0] = 0.05  # a small move, braked within 1 s
+    actions[1] = 1.0  # fast for 0.2 s: still moving after 1 s of braking
+    plan = PlanConfig(brake_time=1.0)
+    slow, fast = upsample(q0, actions, env_cfg, plan)
+    assert np.abs(slow.qd[-1]).max() == 0 and np.abs(slow.qdd[-1]).max() == 0
+    assert np.abs(fast.qd[-1]).max() > plan.rest_speed  # still moving: the gate refuses it
