@@ -61,6 +61,7 @@ env:
     landing_kernel_a: 1.0
     kernel_a: 4.0
     scale_penalties_by_success: true
+    after_release_only: []   # not in the paper: terms counted only after the release
   task:
     horizon: 64
     success_radius: 0.25

@@ -8,7 +8,7 @@ import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
-from np_throw.config import ConfigError, EnvConfig, load_env_config
+from np_throw.config import ConfigError, EnvConfig, load_config, load_env_config
 from np_throw.envs import ThrowEnv, make_env, task
 
 
@@ -303,7 +303,6 @@ def test_paper_yaml_equals_config_defaults() -> None:
 
 
 def test_yaml_scalars_are_coerced_and_checked() -> None:
-    from np_throw.config import load_config
 
     cfg = load_config(None, ["train.lr=3e-4", "train.num_envs=64", "env.sim.timestep=1e-3"])
     assert cfg.train.lr == pytest.approx(3e-4) and isinstance(cfg.train.lr, float)
@@ -326,3 +325,21 @@ def test_crossing_bonus_is_paid_once_on_entering_the_basket() -> None:
     base = task.total_reward(terms, cfg)
     cfg.crossing = 50.0
     torch.testing.assert_close(task.total_reward(terms, cfg) - base, torch.tensor([50.0, 0.0]))
+
+
+def test_after_release_only_terms_count_once_the_object_has_left_the_tray() -> None:
+    """A wind-up that moves the object away from the target costs nothing with the option on."""
+    terms = task.reward_terms(live=torch.tensor([True, True]), thrown=torch.tensor([False, True]),
+                              p_obj=torch.zeros(2, 2), v_obj=torch.tensor([[-1.0, 0.0], [-1.0, 0.0]]),
+                              p_target=torch.tensor([[3.0, 0.0], [3.0, 0.0]]), qd=torch.zeros(2, 3),
+                              qdd=torch.zeros(2, 3), j=torch.zeros(2, 3), radius=0.25, kernel_a=4.0)
+    released = torch.tensor([False, True])
+    cfg = EnvConfig().reward
+    paper = task.total_reward(terms, cfg, released=released)
+    cfg.after_release_only = ["velocity_to_target"]
+    gated = task.total_reward(terms, cfg, released=released)
+    torch.testing.assert_close(gated - paper, torch.tensor([10.0, 0.0]))  # -10 x cosine -1, held only
+    with pytest.raises(ValueError, match="released"):
+        task.total_reward(terms, cfg)
+    with pytest.raises(ConfigError, match="reward.after_release_only"):
+        load_config(None, ["env.reward.after_release_only=[speed]"])

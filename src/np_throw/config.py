@@ -18,6 +18,8 @@ import yaml
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 PLANAR_JOINTS = ("shoulder_lift", "elbow", "wrist_1")
+REWARD_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success", "joint_vel", "joint_acc", "jerk",
+                "crossing", "landing")  # the weights of RewardConfig, one per term of np_throw.envs.task
 
 
 class ConfigError(ValueError):
@@ -156,6 +158,9 @@ class RewardConfig:
     landing_kernel_a: float = 1.0  # 1/m
     kernel_a: float = 4.0  # 1/m, success kernel K(r; a) = 1 / (e^{ar} + e^{-ar})
     scale_penalties_by_success: bool = True  # penalties x batch mean of the success term
+    after_release_only: list[str] = field(default_factory=list)  # not in the paper: terms that
+    # count only once the object has left the tray (e.g. [velocity_to_target], so that moving
+    # the object away from the target in a wind-up costs nothing); [] keeps the paper's reward
 
 
 @dataclass
@@ -272,6 +277,8 @@ def validate_env_config(cfg: EnvConfig) -> None:
     _check(k.obs_history >= 1, "task.obs_history", f"must be >= 1, got {k.obs_history}")
     _check(cfg.reward.kernel_a > 0, "reward.kernel_a", "must be > 0")
     _check(cfg.reward.landing_kernel_a > 0, "reward.landing_kernel_a", "must be > 0")
+    bad = [t for t in cfg.reward.after_release_only if t not in REWARD_TERMS]
+    _check(not bad, "reward.after_release_only", f"unknown reward terms {bad}; known: {list(REWARD_TERMS)}")
 
 
 # ---------------------------------------------------------------- loading

@@ -98,12 +98,18 @@ def reward_terms(*, live: torch.Tensor, thrown: torch.Tensor, p_obj: torch.Tenso
     }
 
 
-def total_reward(terms: dict[str, torch.Tensor], cfg: RewardConfig) -> torch.Tensor:
-    """Weighted sum; the penalties are scaled by the batch mean of the success term."""
+def total_reward(terms: dict[str, torch.Tensor], cfg: RewardConfig,
+                 released: torch.Tensor | None = None) -> torch.Tensor:
+    """Weighted sum; the penalties are scaled by the batch mean of the success term, and the
+    terms in ``cfg.after_release_only`` count only where ``released`` (bool [N]) is set."""
     scale = terms["success"].mean() if cfg.scale_penalties_by_success else torch.ones(())
     total = torch.zeros_like(terms["success"])
     for name, value in terms.items():
         w = getattr(cfg, name)
+        if name in cfg.after_release_only:
+            if released is None:
+                raise ValueError(f"reward term {name!r} counts only after the release: pass released")
+            value = value * released.to(value.dtype)
         total = total + (w * scale if name in PENALTY_TERMS else w) * value
     return total
 

@@ -20,7 +20,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from np_throw.config import PLANAR_JOINTS, EnvConfig, load_env_config
+from np_throw.config import PLANAR_JOINTS, REWARD_TERMS, EnvConfig, load_env_config
 from np_throw.envs import sampling, task
 from np_throw.envs.physics import BatchSim
 from np_throw.envs.sampling import OBJECT_FIELDS
@@ -34,8 +34,6 @@ OUTCOME_KEYS = {
     "success": 1, "crossed": 1, "cross_x": 1, "error": 1, "min_dist": 1, "released": 1,
     "release_time": 1, "release_vel": 2, "num_releases": 1, "max_ee_speed": 1,
 }
-REWARD_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success", "joint_vel", "joint_acc", "jerk",
-                "crossing", "landing")
 
 
 class ThrowEnv(EnvBase):
@@ -238,7 +236,7 @@ class ThrowEnv(EnvBase):
             cross_err=self._outcome.error, crossed_now=self._outcome.crossed & ~was_crossed,
             landing_kernel_a=self.cfg.reward.landing_kernel_a,
         )
-        reward = task.total_reward(terms, self.cfg.reward)
+        reward = task.total_reward(terms, self.cfg.reward, released=self._outcome.released)
         if failed.any():
             self.num_failures += int(failed.sum())
             ids = failed.nonzero().squeeze(-1)
