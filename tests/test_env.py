@@ -303,7 +303,6 @@ def test_paper_yaml_equals_config_defaults() -> None:
 
 
 def test_yaml_scalars_are_coerced_and_checked() -> None:
-
     cfg = load_config(None, ["train.lr=3e-4", "train.num_envs=64", "env.sim.timestep=1e-3"])
     assert cfg.train.lr == pytest.approx(3e-4) and isinstance(cfg.train.lr, float)
     assert cfg.env.sim.timestep == pytest.approx(1e-3)
