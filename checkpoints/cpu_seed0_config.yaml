@@ -134,6 +134,8 @@ env:
     landing_kernel_a: 1.0
     kernel_a: 4.0
     scale_penalties_by_success: true
+    after_release_only:
+    - velocity_to_target
   task:
     horizon: 64
     success_radius: 0.25
@@ -142,7 +144,7 @@ env:
 train:
   num_envs: 1024
   horizon: 64
-  total_frames: 22020096
+  total_frames: 34603008
   actor_hidden:
   - 256
   - 256
