@@ -1,4 +1,7 @@
-# The 2-core CPU recipe (run 3 of docs/training.md; far from the issue's 95 % goal).
+# The 2-core CPU recipe, stage 1 of 3 (run 3 of docs/training.md; far from the issue's 95 % goal).
+# The shipped policy (run 15, 40.6 %) resumes this run at 12.6 M frames with
+# env.reward.live_thrown=0 (to 22.0 M), then also with env.reward.after_release_only=[velocity_to_target]
+# (to 34.6 M, two hours in all); docs/training.md has the commands.
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
 # a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
 # while episodes grew, runs 1-2), 1024 envs, [256, 256, 128] networks (the learner, not the
