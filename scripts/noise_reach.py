@@ -17,21 +17,15 @@ import torch
 from torchrl.envs import TransformedEnv
 
 from np_throw.envs import make_env
-from np_throw.envs.scripted import brake
+from np_throw.envs.scripted import run_profile
 
 
-def crossing_points(env: TransformedEnv, noise: torch.Tensor, hold: int, steps: int, extra: int,
+def crossing_points(env: TransformedEnv, noise: torch.Tensor, hold: int, extra: int,
                     init: dict) -> torch.Tensor:
-    """Crossing x per episode (-1 where the object never crossed) for noise [N, K, J]."""
-    base = env.base_env
-    base.stage_reset(**init)
-    td = env.reset()
-    for k in range(steps + extra):
-        x = td["integrator", "x"]
-        a = torch.tanh(noise[:, k // hold]) if k < steps else brake(x[:, 1], x[:, 2], base.cfg.robot.jerk_limit)
-        td["action"] = a.float()
-        td = env.step(td)["next"].exclude("reward", "done", "terminated", "truncated")
-    crossed, x = td["outcome", "crossed"].squeeze(-1) > 0, td["outcome", "cross_x"].squeeze(-1)
+    """Crossing x per episode (-1 where the object never crossed) for noise [N, K, J], each
+    draw held for ``hold`` policy steps, then ``extra`` steps of braking."""
+    out = run_profile(env, torch.tanh(noise), noise.shape[1] * hold + extra, segment_steps=hold, **init)
+    crossed, x = out["outcome", "crossed"].squeeze(-1) > 0, out["outcome", "cross_x"].squeeze(-1)
     return torch.where(crossed, x, torch.full_like(x, -1.0))
 
 
@@ -39,7 +33,7 @@ def main() -> None:
     """Print crossing-point percentiles for each (hold, sigma)."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--num", type=int, default=1024)
-    p.add_argument("--steps", type=int, default=42, help="noisy policy steps before braking")
+    p.add_argument("--steps", type=int, default=42, help="noisy policy steps before braking (up to whole holds)")
     p.add_argument("--holds", type=int, nargs="+", default=[1, 3, 6])
     p.add_argument("--sigmas", type=float, nargs="+", default=[1.0, 0.5])
     p.add_argument("--q0", type=float, nargs=3, default=None, help="planar start joints (default: home)")
@@ -57,7 +51,7 @@ def main() -> None:
         for sigma in args.sigmas:
             g = torch.Generator().manual_seed(args.seed)
             noise = sigma * torch.randn(args.num, args.steps // hold + 1, 3, generator=g)
-            x = crossing_points(env, noise, hold, args.steps, 22, init)
+            x = crossing_points(env, noise[:, : -(-args.steps // hold)], hold, 22, init)
             q = torch.quantile(x, torch.tensor([0.5, 0.9, 0.99])).tolist()
             print(f"hold {hold}, sigma {sigma}: crossed {float((x > 0).float().mean()):.0%}, crossing x median "
                   f"{q[0]:.2f} / p90 {q[1]:.2f} / p99 {q[2]:.2f} / max {float(x.max()):.2f} m, "

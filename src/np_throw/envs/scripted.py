@@ -34,13 +34,13 @@ def brake(qd: torch.Tensor, qdd: torch.Tensor, jerk_limit: float, omega: float =
 
 
 def segment_action(step: int, segments: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor,
-                   jerk_limit: float) -> torch.Tensor:
+                   jerk_limit: float, segment_steps: int = SEGMENT_STEPS) -> torch.Tensor:
     """The open-loop action at policy step ``step`` for a batch: [N, J].
 
-    ``segments`` is [S, J] (shared) or [N, S, J] (one profile per env); after the profile,
-    the braking law.
+    ``segments`` is [S, J] (shared) or [N, S, J] (one profile per env), each held for
+    ``segment_steps`` policy steps; after the profile, the braking law.
     """
-    seg = step // SEGMENT_STEPS
+    seg = step // segment_steps
     nseg = segments.shape[-2]
     if seg < nseg:
         a = segments[..., seg, :]
@@ -48,8 +48,10 @@ def segment_action(step: int, segments: torch.Tensor, qd: torch.Tensor, qdd: tor
     return brake(qd, qdd, jerk_limit)
 
 
-def run_profile(env: EnvBase, segments: torch.Tensor, steps: int, **init: torch.Tensor) -> TensorDictBase:
-    """Roll the transformed env ``env`` (from ``make_env``) open loop for ``steps`` steps.
+def run_profile(env: EnvBase, segments: torch.Tensor, steps: int, segment_steps: int = SEGMENT_STEPS,
+                **init: torch.Tensor) -> TensorDictBase:
+    """Roll the transformed env ``env`` (from ``make_env``) open loop for ``steps`` steps,
+    each segment of ``segments`` held for ``segment_steps`` policy steps, then braking.
 
     ``init`` (q0, target, object, object_obs: [N, ...] or one row) fixes the configuration.
     Returns the last step's ``"next"`` tensordict, whose ``"outcome"`` holds the results; the
@@ -64,7 +66,8 @@ def run_profile(env: EnvBase, segments: torch.Tensor, steps: int, **init: torch.
     ended = torch.zeros(n, dtype=torch.bool)
     for k in range(steps):
         x = td["integrator", "x"]  # raw state (the policy keys may be normalized or stacked)
-        td["action"] = segment_action(k, segments, x[:, 1], x[:, 2], base.cfg.robot.jerk_limit).float()
+        td["action"] = segment_action(k, segments, x[:, 1], x[:, 2], base.cfg.robot.jerk_limit,
+                                      segment_steps).float()
         td = env.step(td)
         nxt = td["next"]
         term = nxt["terminated"].squeeze(-1) & ~ended
