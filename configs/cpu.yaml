@@ -1,11 +1,14 @@
-# The 2-core CPU recipe, stage 1 of 3 (run 3 of docs/training.md; far from the issue's 95 % goal).
-# The shipped policy (run 15, 40.6 %) resumes this run at 12.6 M frames with
-# env.reward.live_thrown=0 (to 22.0 M), then also with env.reward.after_release_only=[velocity_to_target]
-# (to 34.6 M, two hours in all); docs/training.md has the commands.
+# The 2-core CPU recipe (docs/training.md; far from the issue's 95 % goal).
+# One command: the paper's reward plus a one-time basket bonus until the policy throws, then
+# (train.reward_schedule, at 8.4 M frames) without the live term and with velocity-to-target
+# counted only after the release. The shipped policy (run 15, 40.6 %) came from the same three
+# reward settings in three resumed stages (switches at 12.6 M and 22.0 M frames).
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
 # a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
-# while episodes grew, runs 1-2), 1024 envs, [256, 256, 128] networks (the learner, not the
-# physics, bounds CPU training at the paper's size), otherwise the paper's PPO settings.
+# while episodes grew, runs 1-2), the reward schedule (the paper's live and velocity-to-target
+# terms pay lobbing once the policy throws, runs 3, 10, 13-15), 1024 envs, [256, 256, 128]
+# networks (the learner, not the physics, bounds CPU training at the paper's size), otherwise
+# the paper's PPO settings.
 env:
   sim:
     timestep: 0.002
@@ -14,7 +17,7 @@ env:
 train:
   num_envs: 1024
   horizon: 64
-  total_frames: 30000000
+  total_frames: 34603008  # 528 iterations, ~2 hours here
   actor_hidden: [256, 256, 128]
   critic_hidden: [256, 256, 128]
   lr: 0.001
@@ -27,3 +30,8 @@ train:
   gamma: 0.995
   lmbda: 0.95
   seed: 0
+  reward_schedule:
+    - frames: 8388608  # iteration 128: the policy throws (run 3: 33 % training success)
+      set:
+        live_thrown: 0.0
+        after_release_only: [velocity_to_target]

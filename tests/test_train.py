@@ -139,3 +139,40 @@ def test_reward_scale_scales_what_ppo_sees_not_the_logged_return(tmp_path: Path)
     step_return = torch.diff(ret, dim=-1, prepend=torch.zeros_like(ret[..., :1]))
     assert reward.abs().max() > 0
     assert torch.allclose(reward, scale * step_return, rtol=1e-4, atol=1e-6)
+
+
+def test_reward_schedule_changes_the_weights_at_the_stated_frames(tmp_path: Path) -> None:
+    from np_throw.config import load_config
+    from np_throw.train import Trainer
+
+    schedule = ("train.reward_schedule=[{frames: 128, set: {live_thrown: 0.0}},"
+                " {frames: 256, set: {after_release_only: [velocity_to_target]}}]")
+    run_dir = tmp_path / "staged"
+    res = run("np_throw.train", "--config", "configs/tiny.yaml", "--run-dir", str(run_dir),
+              "train.total_frames=384", schedule)
+    assert res.returncode == 0, res.stderr[-3000:]
+    df = pd.read_csv(run_dir / "progress.csv")
+    assert df["frames"].tolist() == [128, 256, 384]
+    assert df["reward_stage"].tolist() == [0, 1, 2]  # the stage each batch was collected under
+    assert "reward stage 2 from 256 frames" in res.stdout
+
+    cfg = load_config(run_dir / "config.yaml")
+    trainer = Trainer(cfg, run_dir)
+    assert trainer.env.base_env.cfg.reward.live_thrown == 10.0  # frame 0: the run's env.reward
+    trainer.load(run_dir / "latest.pt")
+    live = trainer.env.base_env.cfg.reward
+    assert live.live_thrown == 0.0 and live.after_release_only == ["velocity_to_target"]
+    assert cfg.env.reward.live_thrown == 10.0 and cfg.env.reward.after_release_only == []  # base kept
+
+
+@pytest.mark.parametrize("schedule, message", [
+    ("[{frames: 10, set: {live: 0.0}}]", "unknown keys ['live']"),
+    ("[{frames: 20, set: {live_thrown: 0.0}}, {frames: 10, set: {jerk: 0.0}}]", "frame order"),
+    ("[{frames: 10, set: {after_release_only: [nothing]}}]", "unknown reward terms"),
+    ("[{frames: 10, set: {}}]", "non-empty mapping"),
+])
+def test_bad_reward_schedule_is_a_clear_error(schedule: str, message: str) -> None:
+    from np_throw.config import ConfigError, load_config
+
+    with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        load_config(ROOT / "configs" / "tiny.yaml", [f"train.reward_schedule={schedule}"])

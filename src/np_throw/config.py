@@ -162,6 +162,14 @@ class RewardConfig:
     # count only once the object has left the tray (e.g. [velocity_to_target], so that moving
     # the object away from the target in a wind-up costs nothing); [] keeps the paper's reward
 
+    def validate(self) -> RewardConfig:
+        """Raise ConfigError naming the first bad field; return self."""
+        _check(self.kernel_a > 0, "reward.kernel_a", "must be > 0")
+        _check(self.landing_kernel_a > 0, "reward.landing_kernel_a", "must be > 0")
+        bad = [t for t in self.after_release_only if t not in REWARD_TERMS]
+        _check(not bad, "reward.after_release_only", f"unknown reward terms {bad}; known: {list(REWARD_TERMS)}")
+        return self
+
 
 @dataclass
 class TaskConfig:
@@ -275,10 +283,7 @@ def validate_env_config(cfg: EnvConfig) -> None:
     _check(k.action_type in ("jerk", "acceleration", "velocity"), "task.action_type",
            f"must be jerk, acceleration or velocity, got {k.action_type!r}")
     _check(k.obs_history >= 1, "task.obs_history", f"must be >= 1, got {k.obs_history}")
-    _check(cfg.reward.kernel_a > 0, "reward.kernel_a", "must be > 0")
-    _check(cfg.reward.landing_kernel_a > 0, "reward.landing_kernel_a", "must be > 0")
-    bad = [t for t in cfg.reward.after_release_only if t not in REWARD_TERMS]
-    _check(not bad, "reward.after_release_only", f"unknown reward terms {bad}; known: {list(REWARD_TERMS)}")
+    cfg.reward.validate()
 
 
 # ---------------------------------------------------------------- loading
@@ -331,7 +336,11 @@ def _coerce(tp: Any, value: Any, name: str) -> Any:
             (inner,) = typing.get_args(tp) or (Any,)
             if not isinstance(value, (list, tuple)):
                 raise ValueError
+            if dataclasses.is_dataclass(inner):
+                return [from_dict(inner, v, f"{name}[{i}].") for i, v in enumerate(value)]
             return [_coerce(inner, v, name) for v in value]
+        if typing.get_origin(tp) is dict and not isinstance(value, dict):
+            raise ValueError
     except (TypeError, ValueError):
         raise ConfigError(f"{name}: expected {getattr(tp, '__name__', tp)}, got {value!r}") from None
     return value
@@ -397,6 +406,34 @@ def load_env_config(
 
 
 @dataclass
+class RewardStage:
+    """A change of reward weights during training: from ``frames`` trained frames on, the
+    fields in ``set`` replace those of ``env.reward`` (stages apply in order, each on top of
+    the earlier ones)."""
+
+    frames: int = 0  # trained frames at which the stage starts
+    set: dict[str, Any] = field(default_factory=dict)  # RewardConfig fields, e.g. {live_thrown: 0.0}
+
+    def validate(self, name: str = "train.reward_schedule") -> RewardStage:
+        """Raise ConfigError on a negative frame count or an unknown / ill-typed reward field."""
+        _check(int(self.frames) >= 0, f"{name}.frames", f"must be >= 0, got {self.frames}")
+        _check(isinstance(self.set, dict) and bool(self.set), f"{name}.set",
+               f"must be a non-empty mapping of env.reward fields, got {self.set!r}")
+        from_dict(RewardConfig, dict(self.set), f"{name}.set.").validate()  # unknown keys / bad types raise
+        return self
+
+
+def staged_reward(base: RewardConfig, schedule: list[RewardStage], frames: int) -> tuple[RewardConfig, int]:
+    """The reward config in force after ``frames`` trained frames, and how many stages apply."""
+    data, k = to_dict(base), 0
+    for stage in schedule:
+        if frames >= stage.frames:
+            data.update(stage.set)
+            k += 1
+    return from_dict(RewardConfig, data, "env.reward.").validate(), k
+
+
+@dataclass
 class TrainConfig:
     """PPO settings (paper: rl-games PPO; see configs/paper.yaml)."""
 
@@ -429,6 +466,8 @@ class TrainConfig:
     # the sampling ranges widen from it to the env's own (np_throw.curriculum); None: no curriculum
     curriculum_threshold: float = 0.8  # widen after an iteration with at least this training success
     curriculum_step: float = 0.1  # fraction of the way to the full ranges per widening
+    reward_schedule: list[RewardStage] = field(default_factory=list)  # reward weights by trained
+    # frames (e.g. the live term off once the policy throws); [] keeps env.reward throughout
 
     def validate(self) -> TrainConfig:
         """Raise ConfigError naming the first bad field; return self."""
@@ -444,6 +483,10 @@ class TrainConfig:
         _check(0 < self.curriculum_step <= 1, "train.curriculum_step", f"must be in (0, 1], got {self.curriculum_step}")
         _check(self.device == "cpu" or self.device.startswith("cuda"), "train.device",
                f"must be cpu or cuda[:i], got {self.device!r}")
+        for i, stage in enumerate(self.reward_schedule):
+            stage.validate(f"train.reward_schedule[{i}]")
+        frames = [int(s.frames) for s in self.reward_schedule]
+        _check(frames == sorted(frames), "train.reward_schedule", f"stages must be in frame order, got {frames}")
         return self
 
 

@@ -30,7 +30,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
-from np_throw.config import Config, apply_overrides, from_dict, load_config, to_dict
+from np_throw.config import Config, apply_overrides, from_dict, load_config, staged_reward, to_dict
 from np_throw.curriculum import Curriculum
 from np_throw.envs import make_env
 from np_throw.modules import make_actor, make_critic
@@ -42,7 +42,7 @@ MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "68719476736", 
 PROGRESS_COLUMNS = [
     "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
     "success_rate", "mean_error_m", "loss_objective", "loss_critic", "loss_entropy", "kl", "entropy", "lr",
-    "action_std", "curriculum_level",
+    "action_std", "curriculum_level", "reward_stage",
 ]
 
 
@@ -86,6 +86,8 @@ class Trainer:
         self.best_success = -1.0
         self.curriculum = (Curriculum(self.env.base_env.cfg, t.curriculum, t.curriculum_threshold, t.curriculum_step)
                            if t.curriculum else None)
+        self.reward_stage = 0
+        self.apply_reward_schedule()
 
     # ------------------------------------------------------------ checkpoints
 
@@ -121,6 +123,19 @@ class Trainer:
         if self.curriculum is not None:
             self.curriculum.level = float(ck.get("curriculum_level", 0.0))
             self.curriculum.apply()
+        self.apply_reward_schedule()
+
+    def apply_reward_schedule(self) -> None:
+        """Give the env the reward weights of ``train.reward_schedule`` at the frames trained so
+        far (the run's ``env.reward`` with every stage reached applied on top)."""
+        if not self.cfg.train.reward_schedule:
+            return
+        reward, k = staged_reward(self.cfg.env.reward, self.cfg.train.reward_schedule, self.frames)
+        self.env.base_env.cfg.reward = reward
+        if k != self.reward_stage:
+            print(f"reward stage {k} from {self.frames} frames: "
+                  f"{self.cfg.train.reward_schedule[k - 1].set if k else 'env.reward'}", flush=True)
+        self.reward_stage = k
 
     @property
     def level(self) -> float:
@@ -221,11 +236,12 @@ class Trainer:
                 std = float(self.actor.module[0].module.log_std.clamp(-5.0, 2.0).exp().mean())
                 row = {"iteration": self.iteration, "frames": self.frames, "wall_time_s": round(self.wall, 2),
                        "frames_per_s": round(fps, 1), **stats, **losses, "lr": self.lr, "action_std": std,
-                       "curriculum_level": self.level}
+                       "curriculum_level": self.level, "reward_stage": self.reward_stage}
                 self.append_progress(row)
                 sr = stats["success_rate"]
                 if self.curriculum is not None and self.curriculum.update(sr):
                     print(f"curriculum: level {self.curriculum.level:.2f}", flush=True)
+                self.apply_reward_schedule()  # for the next batch
                 if self.level >= 1.0 and not math.isnan(sr) and sr > self.best_success:  # full distribution only
                     self.best_success = sr
                     self.save("best.pt")
