@@ -1,8 +1,9 @@
 # The 2-core CPU recipe (docs/training.md; far from the issue's 95 % goal).
 # One command: the paper's reward plus a one-time basket bonus until the policy throws, then
 # (train.reward_schedule, at 8.4 M frames) without the live term and with velocity-to-target
-# counted only after the release. The shipped policy (run 15, 40.6 %) came from the same three
-# reward settings in three resumed stages (switches at 12.6 M and 22.0 M frames).
+# counted only after the release (run 16: 120 min, 39.1-39.8 % on 4096 configs at 1 kHz).
+# The shipped policy (run 15, 40.6 %) came from the same reward settings in three resumed
+# stages (switches at 12.6 M and 22.0 M frames).
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
 # a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
 # while episodes grew, runs 1-2), the reward schedule (the paper's live and velocity-to-target
