@@ -461,6 +461,9 @@ class TrainConfig:
     normalize_advantage: bool = True
     seed: int = 0
     device: str = "cpu"  # torch device for the networks (cuda when present and asked)
+    matmul_dtype: str = "float32"  # float32 | bfloat16: the networks' inner layers in bfloat16
+    # (autocast; first and last layers stay float32), 2-4x faster updates on CPUs with AMX
+    # (scripts/bench_update.py); saved with the run, so evaluation uses the same numerics
     checkpoint_every: int = 1  # iterations between checkpoints
     curriculum: str | None = None  # env YAML of an easy start distribution (e.g. configs/easy.yaml):
     # the sampling ranges widen from it to the env's own (np_throw.curriculum); None: no curriculum
@@ -481,6 +484,8 @@ class TrainConfig:
         _check(all(int(h) >= 1 for h in self.actor_hidden + self.critic_hidden), "train.actor_hidden",
                "layer widths must be >= 1")
         _check(0 < self.curriculum_step <= 1, "train.curriculum_step", f"must be in (0, 1], got {self.curriculum_step}")
+        _check(self.matmul_dtype in ("float32", "bfloat16"), "train.matmul_dtype",
+               f"must be float32 or bfloat16, got {self.matmul_dtype!r}")
         _check(self.device == "cpu" or self.device.startswith("cuda"), "train.device",
                f"must be cpu or cuda[:i], got {self.device!r}")
         for i, stage in enumerate(self.reward_schedule):

@@ -55,7 +55,7 @@ class Policy:
             vn.load_state_dict(self.ck["vecnorm"])
             vn.freeze()
         t = self.cfg.train
-        actor = make_actor(env, t.actor_hidden, t.init_log_std)
+        actor = make_actor(env, t.actor_hidden, t.init_log_std, matmul_dtype=t.matmul_dtype)
         actor.load_state_dict(self.ck["actor"])
         actor.eval()
         return env, actor

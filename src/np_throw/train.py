@@ -74,8 +74,8 @@ class Trainer:
         # curriculum edits its ranges, the saved config keeps the run's
         if t.reward_scale != 1.0:  # after RewardSum: episode returns are logged unscaled
             self.env.append_transform(RewardScaling(loc=0.0, scale=t.reward_scale))
-        self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device)
-        self.critic = make_critic(self.env, t.critic_hidden, self.device)
+        self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device, t.matmul_dtype)
+        self.critic = make_critic(self.env, t.critic_hidden, self.device, t.matmul_dtype)
         self.gae = GAE(gamma=t.gamma, lmbda=t.lmbda, value_network=self.critic, average_gae=False)
         self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=t.clip, entropy_bonus=t.entropy_coef > 0,
                                 entropy_coeff=t.entropy_coef, critic_coeff=t.critic_coef,
