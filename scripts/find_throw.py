@@ -18,7 +18,8 @@ each, all in one batched env (N x pop simulations). Each minimizes the crossing 
 |x_c - r_t| (5 m for a throw that never crosses its elevation or ends early; hops allowed),
 plus the same end-effector speed penalty, and counts as a success as the env judges one.
 Writes ``--out`` (a CSV that ``np_throw.evaluate --configs`` reads: the configuration
-columns, then the search's best error, success, crossing and end-effector speed) and prints
+columns, then the search's best error, success, crossing and end-effector speed, then its
+profile as ``seg<k>_j<j>``, segment k's normalized jerk of joint j) and prints
 the share of configurations the search solved per distance band: a lower bound on what
 the simulated robot can do with open-loop profiles of this length.
 
@@ -153,10 +154,13 @@ def search_configs(args: argparse.Namespace, gen: torch.Generator) -> None:
         return (f"solved {int(extra['success'].sum())}/{m}, median best error "
                 f"{float(extra['error'].median()):.2f} m")
 
-    _, _, extra = cem(lambda s: config_errors(env, s, table, args.pop), m, args.pop, args.segments,
-                      args.iters, gen, label=label)
+    best, _, extra = cem(lambda s: config_errors(env, s, table, args.pop), m, args.pop, args.segments,
+                         args.iters, gen, label=label)
     for k, v in extra.items():
         table[f"search_{k}"] = v.numpy()
+    for k in range(args.segments):  # the best profile: normalized jerk of segment k, joint j
+        for j in range(best.shape[2]):
+            table[f"seg{k}_j{j}"] = best[:, k, j].numpy()
     table["search_success"] = table["search_success"] > 0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)

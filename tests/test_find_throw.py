@@ -49,4 +49,6 @@ def test_per_configuration_mode_writes_an_evaluate_csv(tmp_path: Path) -> None:
     assert len(table) == 3 and table["r_t"].between(2.5, 3.5).all()
     assert {"search_error", "search_success", "search_cross_x", "search_max_ee_speed"} <= set(table.columns)
     assert (table["search_error"] > 0).all()
+    profile = table[[f"seg{k}_j{j}" for k in range(2) for j in range(3)]].to_numpy()
+    assert profile.shape == (3, 6) and abs(profile).max() <= 1.0
     assert pd.api.types.is_bool_dtype(table["search_success"])
