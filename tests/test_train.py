@@ -176,3 +176,18 @@ def test_bad_reward_schedule_is_a_clear_error(schedule: str, message: str) -> No
 
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
         load_config(ROOT / "configs" / "tiny.yaml", [f"train.reward_schedule={schedule}"])
+
+
+def test_max_wall_time_stops_after_the_iteration_that_reaches_it(tmp_path: Path) -> None:
+    from np_throw.config import load_config
+    from np_throw.train import Trainer
+
+    cfg = load_config(ROOT / "configs" / "tiny.yaml", ["train.total_frames=512", "train.max_wall_time_s=1e-6"])
+    trainer = Trainer(cfg, tmp_path)
+    trainer.run()
+    assert trainer.iteration == 1 and trainer.frames == 128  # not the 4 iterations of total_frames
+    assert pd.read_csv(tmp_path / "progress.csv")["iteration"].tolist() == [1]
+    again = Trainer(cfg, tmp_path)
+    again.load(tmp_path / "latest.pt")
+    again.run()  # the saved wall time already exceeds the limit: nothing more
+    assert again.iteration == 1

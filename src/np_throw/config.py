@@ -440,6 +440,8 @@ class TrainConfig:
     num_envs: int = 1024  # parallel simulations
     horizon: int = 64  # steps per env per iteration (frames per batch = num_envs * horizon)
     total_frames: int = 20_000_000  # env steps to train for
+    max_wall_time_s: float | None = None  # also stop after the iteration that reaches this much
+    # training time (wall_time_s in progress.csv, kept across --resume); None: frames only
     actor_hidden: list[int] = field(default_factory=lambda: [256, 256, 128])  # GELU MLP widths
     critic_hidden: list[int] = field(default_factory=lambda: [256, 256, 128])
     init_log_std: float = 0.0  # state-independent log std of the Gaussian before the tanh
@@ -478,6 +480,8 @@ class TrainConfig:
             _check(int(getattr(self, name)) >= 1, f"train.{name}", f"must be >= 1, got {getattr(self, name)}")
         for name in ("lr", "kl_target", "clip", "lr_min", "lr_max", "reward_scale"):
             _check(getattr(self, name) > 0, f"train.{name}", f"must be > 0, got {getattr(self, name)}")
+        _check(self.max_wall_time_s is None or self.max_wall_time_s > 0, "train.max_wall_time_s",
+               f"must be > 0 or null, got {self.max_wall_time_s}")
         _check(0 < self.gamma <= 1 and 0 < self.lmbda <= 1, "train.gamma", "gamma and lmbda must be in (0, 1]")
         _check(self.lr_schedule in ("adaptive", "fixed"), "train.lr_schedule",
                f"must be adaptive or fixed, got {self.lr_schedule!r}")

@@ -215,6 +215,9 @@ class Trainer:
         if remaining <= 0:
             print(f"already trained {self.frames} frames")
             return
+        if t.max_wall_time_s is not None and self.wall >= t.max_wall_time_s:
+            print(f"already trained {self.wall:.0f} s (train.max_wall_time_s {t.max_wall_time_s:.0f})")
+            return
         collector = Collector(self.env, self.actor, frames_per_batch=fpb, total_frames=remaining,
                               device="cpu", storing_device="cpu", policy_device=self.device)
         bar = tqdm(total=t.total_frames, initial=self.frames, unit="frames", dynamic_ncols=True,
@@ -252,6 +255,9 @@ class Trainer:
                 print(f"iter {self.iteration:4d}  frames {self.frames:>10d}  {fps:7.0f} f/s  "
                       f"success {sr:.3f}  return {stats['mean_return']:8.2f}  kl {losses['kl']:.4f}  "
                       f"lr {self.lr:.2e}", flush=True)
+                if t.max_wall_time_s is not None and self.wall >= t.max_wall_time_s:
+                    print(f"train.max_wall_time_s reached: {self.wall:.0f} s", flush=True)
+                    break
         finally:
             collector.shutdown()
             bar.close()
