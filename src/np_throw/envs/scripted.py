@@ -10,6 +10,8 @@ to rest within the jerk limit.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
@@ -49,6 +51,7 @@ def segment_action(step: int, segments: torch.Tensor, qd: torch.Tensor, qdd: tor
 
 
 def run_profile(env: EnvBase, segments: torch.Tensor, steps: int, segment_steps: int = SEGMENT_STEPS,
+                record: list[TensorDictBase] | None = None, record_keys: Sequence = ("action",),
                 **init: torch.Tensor) -> TensorDictBase:
     """Roll the transformed env ``env`` (from ``make_env``) open loop for ``steps`` steps,
     each segment of ``segments`` held for ``segment_steps`` policy steps, then braking.
@@ -56,7 +59,9 @@ def run_profile(env: EnvBase, segments: torch.Tensor, steps: int, segment_steps:
     ``init`` (q0, target, object, object_obs: [N, ...] or one row) fixes the configuration.
     Returns the last step's ``"next"`` tensordict, whose ``"outcome"`` holds the results; the
     flag ``"ended_early"`` [N] marks episodes that terminated (object on the floor, arm on the
-    stand or floor) before the object crossed its crossing elevation.
+    stand or floor) before the object crossed its crossing elevation. With ``record``, each
+    step's ``record_keys`` (e.g. the policy's observations and the action) are appended to it,
+    with ``"alive"`` [N] marking the envs whose episode had not ended before that step.
     """
     base = env.base_env
     base.stage_reset(**init)
@@ -68,6 +73,8 @@ def run_profile(env: EnvBase, segments: torch.Tensor, steps: int, segment_steps:
         x = td["integrator", "x"]  # raw state (the policy keys may be normalized or stacked)
         td["action"] = segment_action(k, segments, x[:, 1], x[:, 2], base.cfg.robot.jerk_limit,
                                       segment_steps).float()
+        if record is not None:
+            record.append(td.select(*record_keys).clone().set("alive", ~ended))
         td = env.step(td)
         nxt = td["next"]
         term = nxt["terminated"].squeeze(-1) & ~ended

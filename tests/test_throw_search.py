@@ -1,0 +1,82 @@
+"""scripts/find_throw.py (the batched cross-entropy search, its per-configuration mode) and
+scripts/clone_throws.py (behaviour cloning of the searched throws)."""
+
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import torch
+
+from np_throw.evaluate import evaluate, read_configs
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("find_throw", ROOT / "scripts" / "find_throw.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_cem_blocks_search_independently() -> None:
+    ft = load_script()
+    goals = torch.tensor([[0.5, -0.5], [-0.8, 0.2], [0.0, 0.9]])  # one optimum per block, segments x joints = 1 x 2
+
+    def score(p: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        g = goals.repeat_interleave(p.shape[0] // 3, 0)
+        err = (p[:, 0] - g).norm(dim=-1)
+        return -err, {"err": err}
+
+    gen = torch.Generator().manual_seed(0)
+    best, best_score, extra = ft.cem(score, blocks=3, pop=64, segments=1, iters=15, gen=gen, joints=2)
+    assert best.shape == (3, 1, 2)
+    assert torch.allclose(best[:, 0], goals, atol=0.1)
+    assert torch.allclose(extra["err"], -best_score)
+
+
+def script(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_per_configuration_mode_writes_an_evaluate_csv(tmp_path: Path) -> None:
+    out = tmp_path / "reach.csv"
+    res = script("scripts/find_throw.py", "--configs", "3", "--pop", "4", "--iters", "2", "--segments", "2",
+                 "--timestep", "0.002", "--out", str(out), "target.r=[2.5,3.5]")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "of 3 configurations" in res.stdout
+    table = read_configs(out)
+    assert len(table) == 3 and table["r_t"].between(2.5, 3.5).all()
+    assert {"search_error", "search_success", "search_cross_x", "search_max_ee_speed"} <= set(table.columns)
+    assert (table["search_error"] > 0).all()
+    profile = table[[f"seg{k}_j{j}" for k in range(2) for j in range(3)]].to_numpy()
+    assert profile.shape == (3, 6) and abs(profile).max() <= 1.0
+    assert pd.api.types.is_bool_dtype(table["search_success"])
+
+
+def test_clone_fits_the_demonstrations_and_writes_an_evaluable_checkpoint(tmp_path: Path) -> None:
+    demos = tmp_path / "demos.csv"
+    res = script("scripts/find_throw.py", "--configs", "2", "--pop", "4", "--iters", "1", "--segments", "2",
+                 "--timestep", "0.002", "--out", str(demos))
+    assert res.returncode == 0, res.stderr[-3000:]
+    table = pd.read_csv(demos)
+    table["search_success"] = True  # clone them whatever the tiny search found
+    table.to_csv(demos, index=False)
+    out = tmp_path / "cloned.pt"
+    res = script("scripts/clone_throws.py", "--checkpoint", "checkpoints/cpu_seed0.pt", "--demos", str(demos),
+                 "--out", str(out), "--epochs", "20", "--lr", "1e-3", "--keep-envs", "4")
+    assert res.returncode == 0, res.stderr[-3000:]
+    errors = [float(line.split("demo action error ")[1].split(",")[0]) for line in res.stdout.splitlines()
+              if line.startswith("epoch")]
+    assert errors[-1] < errors[0]
+    summary = evaluate(out, num_configs=4, seed=0, batch=4, progress=False)
+    assert summary["num_configs"] == 4
+    table["search_success"] = False
+    table.to_csv(demos, index=False)
+    res = script("scripts/clone_throws.py", "--checkpoint", "checkpoints/cpu_seed0.pt", "--demos", str(demos),
+                 "--out", str(out))
+    assert res.returncode != 0 and "no successful demonstration" in res.stderr
