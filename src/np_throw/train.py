@@ -42,7 +42,7 @@ MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "68719476736", 
 PROGRESS_COLUMNS = [
     "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
     "success_rate", "mean_error_m", "loss_objective", "loss_critic", "loss_entropy", "kl", "entropy", "lr",
-    "action_std", "curriculum_level", "reward_stage",
+    "action_std", "curriculum_level", "reward_stage", "collect_s", "update_s",
 ]
 
 
@@ -228,6 +228,7 @@ class Trainer:
             for batch in collector:
                 batch = batch.reshape(t.num_envs, -1) if batch.ndim == 1 else batch
                 stats = self.episode_stats(batch)
+                t_update = time.perf_counter()
                 losses = self.update(batch)
                 collector.update_policy_weights_()
                 self.iteration += 1
@@ -235,11 +236,12 @@ class Trainer:
                 now = time.perf_counter()
                 self.wall = now - t_start
                 fps = batch.numel() / (now - t_iter)
+                split = {"collect_s": round(t_update - t_iter, 3), "update_s": round(now - t_update, 3)}
                 t_iter = now
                 std = float(self.actor.module[0].module.log_std.clamp(-5.0, 2.0).exp().mean())
                 row = {"iteration": self.iteration, "frames": self.frames, "wall_time_s": round(self.wall, 2),
                        "frames_per_s": round(fps, 1), **stats, **losses, "lr": self.lr, "action_std": std,
-                       "curriculum_level": self.level, "reward_stage": self.reward_stage}
+                       "curriculum_level": self.level, "reward_stage": self.reward_stage, **split}
                 self.append_progress(row)
                 sr = stats["success_rate"]
                 if self.curriculum is not None and self.curriculum.update(sr):
