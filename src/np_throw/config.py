@@ -464,8 +464,8 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"  # torch device for the networks (cuda when present and asked)
     matmul_dtype: str = "float32"  # float32 | bfloat16: the networks' inner layers in bfloat16
-    # (autocast; first and last layers stay float32), 2-4x faster updates on CPUs with AMX
-    # (scripts/bench_update.py); saved with the run, so evaluation uses the same numerics
+    # (autocast; first and last layers stay float32): a 1.4x faster PPO update on this machine
+    # kind's AMX CPU (scripts/bench_update.py); saved with the run, so evaluation uses the same numerics
     checkpoint_every: int = 1  # iterations between checkpoints
     curriculum: str | None = None  # env YAML of an easy start distribution (e.g. configs/easy.yaml):
     # the sampling ranges widen from it to the env's own (np_throw.curriculum); None: no curriculum

@@ -5,7 +5,7 @@ with a state-independent (learned) scale, as the paper's fixed-sigma rl-games po
 critic (asymmetric) also reads the privileged critic keys.
 
 ``matmul_dtype="bfloat16"`` runs the inner layers' matrix products in bfloat16 (autocast;
-AMX / AVX512-BF16 CPUs and CUDA do these several times faster) while the first layer, which
+faster on AMX / AVX512-BF16 CPUs and on CUDA) while the first layer, which
 reads the raw normalized observations, and the output layer stay float32: rounding the inputs
 or the outputs to bfloat16 moves the policy's log-probabilities by several per cent, the inner
 layers by far less (``scripts/bench_update.py`` measures both).
