@@ -122,7 +122,7 @@ env:
     - 0.7853981633974483
     - 0.7853981633974483
   reward:
-    live_thrown: 0.0
+    live_thrown: 10.0
     position_error: -1.0
     velocity_to_target: 10.0
     success: 100.0
@@ -134,8 +134,7 @@ env:
     landing_kernel_a: 1.0
     kernel_a: 4.0
     scale_penalties_by_success: true
-    after_release_only:
-    - velocity_to_target
+    after_release_only: []
   task:
     horizon: 64
     success_radius: 0.25
@@ -144,7 +143,8 @@ env:
 train:
   num_envs: 1024
   horizon: 64
-  total_frames: 34603008
+  total_frames: 100000000
+  max_wall_time_s: 7200.0
   actor_hidden:
   - 256
   - 256
@@ -171,10 +171,17 @@ train:
   normalize_advantage: true
   seed: 0
   device: cpu
+  matmul_dtype: bfloat16
   checkpoint_every: 1
   curriculum: null
   curriculum_threshold: 0.8
   curriculum_step: 0.1
+  reward_schedule:
+  - frames: 8388608
+    set:
+      live_thrown: 0.0
+      after_release_only:
+      - velocity_to_target
 sysid:
   pos_scale: 0.001
   vel_scale: 0.01

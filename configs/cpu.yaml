@@ -1,15 +1,16 @@
-# The 2-core CPU recipe (docs/training.md; far from the issue's 95 % goal).
-# One command: the paper's reward plus a one-time basket bonus until the policy throws, then
-# (train.reward_schedule, at 8.4 M frames) without the live term and with velocity-to-target
-# counted only after the release (run 16: 120 min, 39.1-39.8 % on 4096 configs at 1 kHz).
-# The shipped policy (run 15, 40.6 %) came from the same reward settings in three resumed
-# stages (switches at 12.6 M and 22.0 M frames).
+# The 2-core CPU recipe (docs/training.md; short of the issue's 95 % goal).
+# One command, two hours of training: the paper's reward plus a one-time basket bonus until the
+# policy throws, then (train.reward_schedule, at 8.4 M frames) without the live term and with
+# velocity-to-target counted only after the release; the networks' inner layers in bfloat16
+# (train.matmul_dtype). Run 17: 37.5 M frames in 120 min, 70.4 % on 4096 configs at 1 kHz
+# (the shipped policy); the same recipe in float32 (run 16) gave 40.2 %.
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
 # a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
 # while episodes grew, runs 1-2), the reward schedule (the paper's live and velocity-to-target
 # terms pay lobbing once the policy throws, runs 3, 10, 13-15), 1024 envs, [256, 256, 128]
-# networks (the learner, not the physics, bounds CPU training at the paper's size), otherwise
-# the paper's PPO settings.
+# networks (the learner, not the physics, bounds CPU training at the paper's size), bfloat16
+# inner layers, otherwise the paper's PPO settings. Training stops at total_frames (what run 17
+# reached in two hours here) or after two hours of training, whichever comes first.
 env:
   sim:
     timestep: 0.002
@@ -18,7 +19,9 @@ env:
 train:
   num_envs: 1024
   horizon: 64
-  total_frames: 34603008  # 528 iterations, ~2 hours here
+  total_frames: 37486592  # 572 iterations: run 17's two hours here
+  max_wall_time_s: 7200
+  matmul_dtype: bfloat16
   actor_hidden: [256, 256, 128]
   critic_hidden: [256, 256, 128]
   lr: 0.001
