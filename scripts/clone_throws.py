@@ -24,11 +24,8 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from np_throw.envs import POLICY_KEYS
-from np_throw.envs.sampling import OBJECT_FIELDS
-from np_throw.envs.scripted import SEGMENT_STEPS, run_profile
-from np_throw.evaluate import Policy, read_configs
-
-BRAKE_STEPS = 24  # policy steps recorded after each profile (the braking law)
+from np_throw.envs.scripted import BRAKE_STEPS, SEGMENT_STEPS, run_profile
+from np_throw.evaluate import Policy, config_init, read_configs
 
 
 def inputs(td) -> list[torch.Tensor]:
@@ -49,25 +46,23 @@ def demo_profiles(table: pd.DataFrame) -> torch.Tensor:
 
 def record_demos(pol: Policy, table: pd.DataFrame, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
     """(observations [K, D] as the actor reads them, actions [K, J]) of the demos' live steps."""
-    env, actor = pol.make_env(len(table), seed)
+    env, _ = pol.make_env(len(table), seed)
     segments = demo_profiles(table)
     record: list = []
     run_profile(env, segments, segments.shape[1] * SEGMENT_STEPS + BRAKE_STEPS, record=record,
-                record_keys=[*POLICY_KEYS, "action"],
-                q0=torch.tensor(table[["q1", "q2", "q3"]].to_numpy()),
-                target=torch.tensor(table[["r_t", "z_t"]].to_numpy()),
-                object=torch.tensor(table[list(OBJECT_FIELDS)].to_numpy()))
+                record_keys=[*POLICY_KEYS, "action"], **config_init(table))
     steps = torch.stack(record, dim=1)  # [M, T]
     alive = steps["alive"]
     return steps[alive].select(*POLICY_KEYS), steps[alive]["action"]
 
 
-def record_own(pol: Policy, actor, n: int, steps: int, seed: int):
-    """Observations the policy meets on ``n`` fresh training-distribution episodes."""
-    env, _ = pol.make_env(n, seed)
+def record_own(pol: Policy, n: int, steps: int, seed: int):
+    """(the checkpoint's actor, the observations it meets on ``n`` fresh training-distribution
+    episodes)."""
+    env, actor = pol.make_env(n, seed)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.rollout(steps, actor, break_when_any_done=False)
-    return td.reshape(-1).select(*POLICY_KEYS)
+    return actor, td.reshape(-1).select(*POLICY_KEYS)
 
 
 def main() -> None:
@@ -92,9 +87,8 @@ def main() -> None:
         raise SystemExit(f"{args.demos}: no successful demonstration to clone")
     pol = Policy(args.checkpoint)
     obs, act = record_demos(pol, table, args.seed)
-    _, actor = pol.make_env(1, args.seed)
+    actor, own = record_own(pol, args.keep_envs, pol.cfg.env.task.horizon, args.seed + 1)
     head = actor.module[0].module
-    own = record_own(pol, actor, args.keep_envs, pol.cfg.env.task.horizon, args.seed + 1)
     with torch.no_grad():
         own_target = torch.tanh(head(*inputs(own))[0])
 

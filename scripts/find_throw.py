@@ -39,7 +39,8 @@ from torchrl.envs import TransformedEnv
 from np_throw.config import load_env_config
 from np_throw.envs import make_env
 from np_throw.envs.sampling import OBJECT_FIELDS, sample_joints, sample_objects, sample_targets
-from np_throw.envs.scripted import SEGMENT_STEPS, run_profile
+from np_throw.envs.scripted import BRAKE_STEPS, SEGMENT_STEPS, run_profile
+from np_throw.evaluate import config_init
 
 UNCLEAN_PENALTY = 1.5  # m, for a throw that hops or leaves the tray downwards
 SPEED_LIMIT = 5.0  # m/s, end-effector speed above which a throw is penalized
@@ -47,7 +48,6 @@ SPEED_PENALTY = 2.0  # m per m/s above SPEED_LIMIT
 MISS_ERROR = 5.0  # m, the per-configuration error of a throw that never crosses
 INIT_STD = 0.7  # initial CEM std of the normalized jerk per segment
 MIN_STD = 0.05  # added to the elite std so that the search does not collapse
-BRAKE_STEPS = 24  # policy steps of braking after the profile
 
 # score_fn: [N, S, J] profiles -> (score [N], extras {name: [N]})
 ScoreFn = Callable[[torch.Tensor], tuple[torch.Tensor, dict[str, torch.Tensor]]]
@@ -125,11 +125,7 @@ def sample_configs(overrides: list[str], n: int, seed: int) -> pd.DataFrame:
 def config_errors(env: TransformedEnv, segments: torch.Tensor, table: pd.DataFrame,
                   pop: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """(score, extras) of [M * pop, S, J] profiles, block m thrown in configuration m."""
-    rep = {
-        "q0": torch.tensor(table[["q1", "q2", "q3"]].to_numpy()).repeat_interleave(pop, 0),
-        "target": torch.tensor(table[["r_t", "z_t"]].to_numpy()).repeat_interleave(pop, 0),
-        "object": torch.tensor(table[list(OBJECT_FIELDS)].to_numpy()).repeat_interleave(pop, 0),
-    }
+    rep = {k: v.repeat_interleave(pop, 0) for k, v in config_init(table).items()}
     out = run_profile(env, segments, segments.shape[1] * SEGMENT_STEPS + BRAKE_STEPS, **rep)
     o = out["outcome"]
     crossed = (o["crossed"].squeeze(-1) > 0) & ~out["ended_early"]

@@ -130,6 +130,19 @@ def read_configs(path: Path) -> pd.DataFrame:
     return df
 
 
+def config_init(table: pd.DataFrame) -> dict[str, torch.Tensor]:
+    """A configurations table (``CONFIG_COLUMNS``, optionally the observed object) as the
+    ``stage_reset`` / ``run_profile`` keywords: q0, target, object[, object_obs], one row each."""
+    init = {
+        "q0": torch.tensor(table[["q1", "q2", "q3"]].to_numpy()),
+        "target": torch.tensor(table[["r_t", "z_t"]].to_numpy()),
+        "object": torch.tensor(table[list(OBJECT_FIELDS)].to_numpy()),
+    }
+    if all(c in table.columns for c in OBS_COLUMNS):
+        init["object_obs"] = torch.tensor(table[OBS_COLUMNS].to_numpy())
+    return init
+
+
 def summarize(df: pd.DataFrame) -> dict[str, float]:
     """The numbers summary.json holds."""
     released = df[df["released"]]
@@ -163,16 +176,7 @@ def evaluate(checkpoint: str | Path, num_configs: int = 4096, seed: int = 0, out
     for i, chunk in enumerate(chunks):
         n = len(chunk) if chunk is not None else min(batch, num_configs - i * batch)
         env, actor = pol.make_env(n, seed + i)
-        init = None
-        if chunk is not None:
-            init = {
-                "q0": torch.tensor(chunk[["q1", "q2", "q3"]].to_numpy()),
-                "target": torch.tensor(chunk[["r_t", "z_t"]].to_numpy()),
-                "object": torch.tensor(chunk[list(OBJECT_FIELDS)].to_numpy()),
-            }
-            if all(c in chunk.columns for c in OBS_COLUMNS):
-                init["object_obs"] = torch.tensor(chunk[OBS_COLUMNS].to_numpy())
-        frames.append(run_episodes(env, actor, init))
+        frames.append(run_episodes(env, actor, None if chunk is None else config_init(chunk)))
         bar.update(n)
     bar.close()
     df = pd.concat(frames, ignore_index=True)

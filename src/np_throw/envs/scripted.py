@@ -17,6 +17,7 @@ from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
 SEGMENT_STEPS = 3
+BRAKE_STEPS = 24  # policy steps of braking the scripts run after a profile
 # normalized jerk per segment (rows) and joint (shoulder_lift, elbow, wrist_1)
 THROW_SEGMENTS = torch.tensor([
     [1.0, -0.92, 0.53],
