@@ -191,3 +191,39 @@ def test_max_wall_time_stops_after_the_iteration_that_reaches_it(tmp_path: Path)
     again.load(tmp_path / "latest.pt")
     again.run()  # the saved wall time already exceeds the limit: nothing more
     assert again.iteration == 1
+
+
+def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(tmp_path: Path) -> None:
+    from np_throw.config import load_config
+    from np_throw.train import Trainer
+
+    cfg = load_config(ROOT / "configs" / "tiny.yaml", ["train.total_frames=384", "train.eval_every=2",
+                                                       "train.eval_configs=6", "train.eval_timestep=0.001"])
+    Trainer(cfg, tmp_path).run()
+    df = pd.read_csv(tmp_path / "progress.csv")
+    assert df["eval_success"].notna().tolist() == [False, True, True]  # every 2nd iteration and the last
+    assert (df["eval_s"].dropna() > 0).all()
+    assert len(pd.read_csv(tmp_path / "eval_configs.csv")) == 6
+    from np_throw.plot import plot_runs
+
+    assert plot_runs([tmp_path], tmp_path / "fig").is_file()  # with the evaluation markers
+    best = df.loc[df["eval_success"].idxmax()]  # first of equals, as best.pt keeps the first
+    assert torch.load(tmp_path / "best.pt", weights_only=False)["iteration"] == best["iteration"]
+    summary = evaluate(tmp_path / "best.pt", configs=tmp_path / "eval_configs.csv",
+                       overrides=["env.sim.timestep=0.001"], progress=False)
+    assert summary["success_rate"] == pytest.approx(best["eval_success"])
+    assert summary["mean_error_m"] == pytest.approx(best["eval_error_m"], rel=1e-6)
+    # a resumed run evaluates on the same configurations: the last policy evaluates the same again
+    again = Trainer(load_config(ROOT / "configs" / "tiny.yaml", ["train.total_frames=384", "train.eval_every=2",
+                                                                 "train.eval_configs=99",
+                                                                 "train.eval_timestep=0.001"]), tmp_path)
+    again.load(tmp_path / "latest.pt")
+    assert len(again.evaluator.table) == 6
+    assert again.periodic_eval(last=True)["eval_error_m"] == pytest.approx(df["eval_error_m"].iloc[-1], rel=1e-6)
+
+
+def test_bad_eval_settings_are_a_clear_error() -> None:
+    from np_throw.config import ConfigError, load_config
+
+    with pytest.raises(ConfigError, match="train.eval_every"):
+        load_config(ROOT / "configs" / "tiny.yaml", ["train.eval_every=-1"])

@@ -467,6 +467,12 @@ class TrainConfig:
     # (autocast; first and last layers stay float32): a 1.4x faster PPO update on this machine
     # kind's AMX CPU (scripts/bench_update.py); saved with the run, so evaluation uses the same numerics
     checkpoint_every: int = 1  # iterations between checkpoints
+    eval_every: int = 0  # iterations between deterministic evaluations on a fixed set of
+    # configurations (and one after the last iteration); best.pt is then the best evaluated policy,
+    # otherwise the best single-batch training success. 0: off. Counts as training time.
+    eval_configs: int = 1024  # size of that set (sampled once, kept in <run_dir>/eval_configs.csv)
+    eval_seed: int = 1_000_000  # its sampling seed (apart from the training seeds)
+    eval_timestep: float | None = None  # physics step for those evaluations; None: env.sim.timestep
     curriculum: str | None = None  # env YAML of an easy start distribution (e.g. configs/easy.yaml):
     # the sampling ranges widen from it to the env's own (np_throw.curriculum); None: no curriculum
     curriculum_threshold: float = 0.8  # widen after an iteration with at least this training success
@@ -480,6 +486,10 @@ class TrainConfig:
             _check(int(getattr(self, name)) >= 1, f"train.{name}", f"must be >= 1, got {getattr(self, name)}")
         for name in ("lr", "kl_target", "clip", "lr_min", "lr_max", "reward_scale"):
             _check(getattr(self, name) > 0, f"train.{name}", f"must be > 0, got {getattr(self, name)}")
+        _check(self.eval_every >= 0, "train.eval_every", f"must be >= 0 (0: off), got {self.eval_every}")
+        _check(self.eval_configs >= 1, "train.eval_configs", f"must be >= 1, got {self.eval_configs}")
+        _check(self.eval_timestep is None or self.eval_timestep > 0, "train.eval_timestep",
+               f"must be > 0 or null, got {self.eval_timestep}")
         _check(self.max_wall_time_s is None or self.max_wall_time_s > 0, "train.max_wall_time_s",
                f"must be > 0 or null, got {self.max_wall_time_s}")
         _check(0 < self.gamma <= 1 and 0 < self.lmbda <= 1, "train.gamma", "gamma and lmbda must be in (0, 1]")

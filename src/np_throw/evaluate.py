@@ -23,11 +23,10 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
-from np_throw.config import Config, apply_overrides, from_dict
-from np_throw.envs import make_env
+from np_throw.config import Config, EnvConfig, apply_overrides, from_dict
+from np_throw.envs import make_env, vecnorm_of
 from np_throw.envs.sampling import OBJECT_FIELDS
 from np_throw.modules import make_actor
-from np_throw.train import vecnorm_of
 
 CONFIG_COLUMNS = ["q1", "q2", "q3", "r_t", "z_t", *OBJECT_FIELDS]
 OBS_COLUMNS = [f"{f}_obs" for f in OBJECT_FIELDS]
@@ -49,16 +48,38 @@ class Policy:
 
     def make_env(self, num_envs: int, seed: int) -> Any:
         """The trained env stack with frozen statistics, and the actor on it."""
-        env = make_env(self.cfg.env, num_envs=num_envs, seed=seed)
-        vn = vecnorm_of(env)
-        if vn is not None and self.ck.get("vecnorm") is not None:
-            vn.load_state_dict(self.ck["vecnorm"])
-            vn.freeze()
+        env = frozen_env(self.cfg.env, num_envs, seed, self.ck.get("vecnorm"))
         t = self.cfg.train
         actor = make_actor(env, t.actor_hidden, t.init_log_std, matmul_dtype=t.matmul_dtype)
         actor.load_state_dict(self.ck["actor"])
         actor.eval()
         return env, actor
+
+
+def frozen_env(cfg: EnvConfig, num_envs: int, seed: int, vecnorm: dict[str, Any] | None) -> Any:
+    """A ``make_env`` stack whose observation normalization holds ``vecnorm`` (a VecNormV2
+    state dict, e.g. a checkpoint's) and is frozen there."""
+    env = make_env(cfg, num_envs=num_envs, seed=seed)
+    vn = vecnorm_of(env)
+    if vn is not None and vecnorm is not None:
+        vn.load_state_dict(vecnorm)
+        vn.freeze()
+    return env
+
+
+def configs_of(base: Any) -> dict[str, torch.Tensor]:
+    """The configuration each env of ``base`` (a ThrowEnv) was last reset to, by column
+    (``CONFIG_COLUMNS`` and ``OBS_COLUMNS``)."""
+    q0 = base.initial_joints.float()
+    config = {
+        "q1": q0[:, 0], "q2": q0[:, 1], "q3": q0[:, 2],
+        "r_t": base.targets[:, 0].float(), "z_t": base.targets[:, 1].float(),
+    }
+    true, seen = base.objects_true, base.objects_observed
+    for i, f in enumerate(OBJECT_FIELDS):
+        config[f] = true[:, i].float()
+        config[f"{f}_obs"] = seen[:, i].float()
+    return config
 
 
 def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = None,
@@ -73,15 +94,7 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
         base.stage_reset(**init)
     td = env.reset()
     n = base.num_envs
-    q0 = base.initial_joints.float()
-    config = {
-        "q1": q0[:, 0], "q2": q0[:, 1], "q3": q0[:, 2],
-        "r_t": base.targets[:, 0].float(), "z_t": base.targets[:, 1].float(),
-    }
-    true, seen = base.objects_true, base.objects_observed
-    for i, f in enumerate(OBJECT_FIELDS):
-        config[f] = true[:, i].float()
-        config[f"{f}_obs"] = seen[:, i].float()
+    config = configs_of(base)
     final: dict[str, torch.Tensor] = {}
     finished = torch.zeros(n, dtype=torch.bool)
     steps = torch.zeros(n, dtype=torch.long)
@@ -141,6 +154,30 @@ def config_init(table: pd.DataFrame) -> dict[str, torch.Tensor]:
     if all(c in table.columns for c in OBS_COLUMNS):
         init["object_obs"] = torch.tensor(table[OBS_COLUMNS].to_numpy())
     return init
+
+
+class FixedConfigsEval:
+    """Deterministic success of a policy under training on one fixed set of configurations.
+
+    The configurations are sampled once from ``cfg``'s ranges and kept in ``path`` (CSV, the
+    ``--configs`` format), so every evaluation of a run, also after ``--resume``, sees the same
+    ones, and ``evaluate --configs path`` repeats any of them from a checkpoint.
+    """
+
+    def __init__(self, cfg: EnvConfig, num_configs: int, seed: int, path: Path):
+        self.cfg, self.seed, self.path = cfg, seed, Path(path)
+        if not self.path.is_file():
+            env = make_env(cfg, num_envs=num_configs, seed=seed, normalize=False)
+            env.reset()
+            table = pd.DataFrame({k: v.numpy() for k, v in configs_of(env.base_env).items()})
+            table.to_csv(self.path, index=False)
+        self.table = read_configs(self.path)
+
+    def __call__(self, actor: Any, vecnorm: dict[str, Any] | None) -> dict[str, float]:
+        """``summarize`` of one deterministic episode per configuration, with the observation
+        normalization frozen at ``vecnorm``."""
+        env = frozen_env(self.cfg, len(self.table), self.seed, vecnorm)
+        return summarize(run_episodes(env, actor, config_init(self.table)))
 
 
 def summarize(df: pd.DataFrame) -> dict[str, float]:

@@ -1,7 +1,8 @@
 """Learning curves: ``python -m np_throw.plot RUN_DIR [RUN_DIR ...] [--out DIR]``.
 
 Reads each run's ``progress.csv`` and writes ``learning_curves.png``: success rate and mean
-return against frames and against wall time (one line per run).
+return against frames and against wall time (one line per run; the deterministic evaluations
+of ``train.eval_every``, where the run has them, as dashed lines with markers).
 """
 
 from __future__ import annotations
@@ -32,10 +33,14 @@ def plot_runs(run_dirs: list[Path], out: Path) -> Path:
         label = Path(run).name
         for col, (x, xlabel) in enumerate([("frames", "env frames"), ("wall_time_s", "wall time (min)")]):
             xs = df[x] / (60.0 if x == "wall_time_s" else 1.0)
-            axes[0, col].plot(xs, 100 * df["success_rate"], label=label)
+            (line,) = axes[0, col].plot(xs, 100 * df["success_rate"], label=label)
+            evals = df["eval_success"].notna() if "eval_success" in df else None
+            if evals is not None and evals.any():
+                axes[0, col].plot(xs[evals], 100 * df.loc[evals, "eval_success"], "o--", ms=3,
+                                  color=line.get_color(), label=f"{label}: deterministic eval")
             axes[1, col].plot(xs, df["mean_return"], label=label)
             axes[1, col].set_xlabel(xlabel)
-    axes[0, 0].set_ylabel("success rate of finished episodes (%)")
+    axes[0, 0].set_ylabel("success rate (%)")
     axes[1, 0].set_ylabel("mean episode return")
     for ax in axes.flat:
         ax.grid(alpha=0.3)

@@ -5,7 +5,9 @@ TanhNormal ``ProbabilisticActor`` on the policy keys and a ``ValueOperator`` cri
 reads the privileged keys. Each iteration appends a row to ``<run_dir>/progress.csv``;
 ``config.yaml`` (resolved) sits beside it; ``latest.pt`` and ``best.pt`` are checkpoints
 (networks, optimizer, observation-normalization statistics, counters); ``--resume``
-continues a killed run from ``latest.pt``.
+continues a killed run from ``latest.pt``. With ``train.eval_every`` the policy is also
+evaluated deterministically on a fixed set of configurations (``eval_configs.csv``) and
+``best.pt`` is the best of those evaluations.
 """
 
 from __future__ import annotations
@@ -24,15 +26,15 @@ import torch
 import yaml
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
-from torchrl.envs import TransformedEnv
-from torchrl.envs.transforms import RewardScaling, VecNormV2
+from torchrl.envs.transforms import RewardScaling
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
 from np_throw.config import Config, apply_overrides, from_dict, load_config, staged_reward, to_dict
 from np_throw.curriculum import Curriculum
-from np_throw.envs import make_env
+from np_throw.envs import make_env, vecnorm_of
+from np_throw.evaluate import FixedConfigsEval
 from np_throw.modules import make_actor, make_critic
 
 # glibc maps and unmaps big tensors over and over on this machine kind; these made the
@@ -42,8 +44,13 @@ MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "68719476736", 
 PROGRESS_COLUMNS = [
     "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
     "success_rate", "mean_error_m", "loss_objective", "loss_critic", "loss_entropy", "kl", "entropy", "lr",
-    "action_std", "curriculum_level", "reward_stage", "collect_s", "update_s",
+    "action_std", "curriculum_level", "reward_stage", "collect_s", "update_s", "eval_success", "eval_error_m",
+    "eval_s",
 ]
+
+# progress.csv column -> ClipPPOLoss output it averages over the minibatches
+LOSS_LOGS = {"loss_objective": "loss_objective", "loss_critic": "loss_critic", "loss_entropy": "loss_entropy",
+             "kl": "kl_approx", "entropy": "entropy"}
 
 
 def resolve_device(name: str) -> torch.device:
@@ -52,14 +59,6 @@ def resolve_device(name: str) -> torch.device:
         print(f"warning: {name} asked for but not available, using cpu", file=sys.stderr)
         return torch.device("cpu")
     return torch.device(name)
-
-
-def vecnorm_of(env: TransformedEnv) -> VecNormV2 | None:
-    """The observation-normalization transform of a ``make_env`` stack, if any."""
-    for t in env.transform:
-        if isinstance(t, VecNormV2):
-            return t
-    return None
 
 
 class Trainer:
@@ -88,6 +87,12 @@ class Trainer:
                            if t.curriculum else None)
         self.reward_stage = 0
         self.apply_reward_schedule()
+        self.evaluator = None
+        if t.eval_every > 0:
+            eval_env = copy.deepcopy(cfg.env)
+            if t.eval_timestep is not None:
+                eval_env.sim.timestep = t.eval_timestep
+            self.evaluator = FixedConfigsEval(eval_env, t.eval_configs, t.eval_seed, self.run_dir / "eval_configs.csv")
 
     # ------------------------------------------------------------ checkpoints
 
@@ -153,8 +158,7 @@ class Trainer:
         flat = batch.reshape(-1)
         n = flat.shape[0]
         mb = min(t.minibatch_size, n)
-        logs: dict[str, list[float]] = {"loss_objective": [], "loss_critic": [], "loss_entropy": [], "kl": [],
-                                        "entropy": []}
+        logs: dict[str, list[float]] = {name: [] for name in LOSS_LOGS}
         for _ in range(t.epochs):
             perm = torch.randperm(n)
             for start in range(0, n - mb + 1, mb):
@@ -165,11 +169,8 @@ class Trainer:
                 total.backward()
                 torch.nn.utils.clip_grad_norm_(self.loss.parameters(), t.max_grad_norm)
                 self.optim.step()
-                logs["loss_objective"].append(float(out["loss_objective"]))
-                logs["loss_critic"].append(float(out["loss_critic"]))
-                logs["loss_entropy"].append(float(out.get("loss_entropy", torch.zeros(()))))
-                logs["kl"].append(float(out.get("kl_approx", torch.zeros(()))))
-                logs["entropy"].append(float(out.get("entropy", torch.zeros(()))))
+                for name, key in LOSS_LOGS.items():
+                    logs[name].append(float(out.get(key, torch.zeros(())).detach()))
             kl = sum(logs["kl"][-max(1, n // mb):]) / max(1, n // mb)
             if t.lr_schedule == "adaptive":
                 if kl > 2.0 * t.kl_target:
@@ -179,6 +180,21 @@ class Trainer:
                 for g in self.optim.param_groups:
                     g["lr"] = self.lr
         return {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
+
+    def periodic_eval(self, last: bool) -> dict[str, float]:
+        """The ``train.eval_every`` evaluation when this iteration (or the ``last``) is due one."""
+        t = self.cfg.train
+        if self.evaluator is None or not (last or self.iteration % t.eval_every == 0):
+            return {}
+        start = time.perf_counter()
+        actor = self.actor if self.device.type == "cpu" else copy.deepcopy(self.actor).cpu()
+        vn = vecnorm_of(self.env)
+        summary = self.evaluator(actor, None if vn is None else vn.state_dict())
+        row = {"eval_success": summary["success_rate"], "eval_error_m": summary["mean_error_m"],
+               "eval_s": round(time.perf_counter() - start, 3)}
+        print(f"eval  {self.iteration:4d}  success {row['eval_success']:.3f} on {summary['num_configs']} configs  "
+              f"error {row['eval_error_m']:.3f} m  ({row['eval_s']:.1f} s)", flush=True)
+        return row
 
     @staticmethod
     def episode_stats(batch: TensorDictBase) -> dict[str, float]:
@@ -233,22 +249,26 @@ class Trainer:
                 collector.update_policy_weights_()
                 self.iteration += 1
                 self.frames += batch.numel()
+                t_eval = time.perf_counter()
+                fps = batch.numel() / (t_eval - t_iter)
+                split = {"collect_s": round(t_update - t_iter, 3), "update_s": round(t_eval - t_update, 3)}
+                budget = t.max_wall_time_s is not None and t_eval - t_start >= t.max_wall_time_s
+                evals = self.periodic_eval(last=budget or self.frames >= t.total_frames)
                 now = time.perf_counter()
                 self.wall = now - t_start
-                fps = batch.numel() / (now - t_iter)
-                split = {"collect_s": round(t_update - t_iter, 3), "update_s": round(now - t_update, 3)}
                 t_iter = now
-                std = float(self.actor.module[0].module.log_std.clamp(-5.0, 2.0).exp().mean())
+                std = float(self.actor.module[0].module.log_std.detach().clamp(-5.0, 2.0).exp().mean())
                 row = {"iteration": self.iteration, "frames": self.frames, "wall_time_s": round(self.wall, 2),
                        "frames_per_s": round(fps, 1), **stats, **losses, "lr": self.lr, "action_std": std,
-                       "curriculum_level": self.level, "reward_stage": self.reward_stage, **split}
+                       "curriculum_level": self.level, "reward_stage": self.reward_stage, **split, **evals}
                 self.append_progress(row)
                 sr = stats["success_rate"]
                 if self.curriculum is not None and self.curriculum.update(sr):
                     print(f"curriculum: level {self.curriculum.level:.2f}", flush=True)
                 self.apply_reward_schedule()  # for the next batch
-                if self.level >= 1.0 and not math.isnan(sr) and sr > self.best_success:  # full distribution only
-                    self.best_success = sr
+                score = sr if self.evaluator is None else evals.get("eval_success", math.nan)
+                if self.level >= 1.0 and not math.isnan(score) and score > self.best_success:  # full distribution
+                    self.best_success = score
                     self.save("best.pt")
                 if self.iteration % t.checkpoint_every == 0:
                     self.save("latest.pt")

@@ -13,7 +13,7 @@ from np_throw.envs.transforms import LAST_ACTION_KEY, POLICY_STATE_KEYS, JerkInt
 POLICY_KEYS = [*POLICY_STATE_KEYS, ("policy", "object"), ("policy", "target"), LAST_ACTION_KEY]
 CRITIC_OBS_KEYS = [("critic", k) for k in CRITIC_KEYS]
 
-__all__ = ["ThrowEnv", "JerkIntegrator", "make_env", "make_integrator", "POLICY_KEYS", "CRITIC_OBS_KEYS"]
+__all__ = ["ThrowEnv", "JerkIntegrator", "make_env", "make_integrator", "vecnorm_of", "POLICY_KEYS", "CRITIC_OBS_KEYS"]
 
 
 def make_integrator(cfg: EnvConfig, joint_index: list[int], dt: float | None = None) -> JerkIntegrator:
@@ -45,3 +45,11 @@ def make_env(cfg: EnvConfig | str | dict | None = None, num_envs: int = 16, seed
         transforms.append(VecNormV2(in_keys=POLICY_KEYS + CRITIC_OBS_KEYS, reduce_batch_dims=True))
     transforms += [StepCounter(cfg.task.horizon), RewardSum()]
     return TransformedEnv(base, Compose(*transforms))
+
+
+def vecnorm_of(env: TransformedEnv) -> VecNormV2 | None:
+    """The observation-normalization transform of a ``make_env`` stack, if any."""
+    for t in env.transform:
+        if isinstance(t, VecNormV2):
+            return t
+    return None
