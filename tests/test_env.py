@@ -342,3 +342,45 @@ def test_after_release_only_terms_count_once_the_object_has_left_the_tray() -> N
         task.total_reward(terms, cfg)
     with pytest.raises(ConfigError, match="reward.after_release_only"):
         load_config(None, ["env.reward.after_release_only=[speed]"])
+
+
+@pytest.mark.parametrize("end", [True, False])
+def test_object_on_the_arm_ends_the_episode(end: bool) -> None:
+    """An object dropped onto the forearm is a failed throw, not a flight that earns the live
+    term (unless task.end_on_arm_contact is off, the paper's termination)."""
+    import mujoco
+
+    from np_throw.envs.model import build_model
+
+    env = make_env(num_envs=1, normalize=False, overrides=[f"task.end_on_arm_contact={str(end).lower()}"])
+    base = env.base_env
+    q0 = torch.tensor([-0.3, 0.6, -0.3])
+    base.stage_reset(q0=q0, target=torch.tensor([2.0, 0.5]), object=torch.tensor([0.3, 0.1, 0.1, 0.3, 0.3]))
+    td = env.reset()
+    m = build_model(base.cfg)
+    d = mujoco.MjData(m)
+    d.qpos[:3] = q0.numpy()
+    mujoco.mj_forward(m, d)
+    mid = 0.5 * (d.body("forearm").xpos + d.body("wrist").xpos)
+    sim = base.sim
+    sim.qpos[0, sim.idx.obj_qpos] = [mid[0], mid[2] + 0.2, 0.0]
+    sim.qvel[0, sim.idx.obj_dof] = 0.0
+    hit_at = None
+    for k in range(10):
+        td["action"] = torch.zeros(1, 3)
+        out = env.step(td)
+        nxt = out["next"]
+        if nxt["outcome", "arm_hit"].item():
+            hit_at = k
+            break
+        assert not nxt["terminated"].item()
+        td = nxt
+    assert hit_at is not None and hit_at >= 1  # it fell for a while first
+    assert nxt["terminated"].item() == end
+    assert nxt["outcome", "success"].item() == 0
+    if not end:  # the exploit: resting on the arm counts as thrown and alive
+        for _ in range(3):
+            td = nxt.clone()
+            td["action"] = torch.zeros(1, 3)
+            nxt = env.step(td)["next"]
+        assert nxt["reward_terms", "live_thrown"].item() == 1.0 and nxt["outcome", "arm_hit"].item()

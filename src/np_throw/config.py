@@ -179,6 +179,10 @@ class TaskConfig:
     success_radius: float = 0.25  # m
     action_type: str = "jerk"  # jerk | acceleration | velocity
     obs_history: int = 1  # stacked (q, qd, qdd, last action) frames in the policy obs
+    end_on_arm_contact: bool = True  # not in the paper: the object touching the robot anywhere
+    # but the tray ends the episode like touching the floor (a failed throw). Without it an
+    # object that falls back onto the arm and rests there counts as flying and earns the live
+    # term every step (training seed 1 of configs/cpu.yaml learned only that, docs/training.md)
 
 
 @dataclass

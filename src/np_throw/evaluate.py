@@ -124,7 +124,7 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
             rows[key] = v.numpy()
     rows["episode_steps"] = steps.numpy()
     df = pd.DataFrame(rows)
-    for col in ("success", "crossed", "released"):
+    for col in ("success", "crossed", "released", "arm_hit"):
         df[col] = df[col] > 0.5
     return df
 
@@ -189,6 +189,7 @@ def summarize(df: pd.DataFrame) -> dict[str, float]:
         "mean_error_m": float(df["error"].clip(upper=10.0).mean()),
         "median_error_m": float(df["error"].median()),
         "crossed_rate": float(df["crossed"].mean()),
+        "arm_hit_rate": float(df["arm_hit"].mean()),
         "mean_max_ee_speed": float(df["max_ee_speed"].mean()),
         "mean_release_time_s": float(released["release_time"].mean()) if len(released) else math.nan,
         "mean_release_speed": float((released["release_vel_x"] ** 2 + released["release_vel_z"] ** 2).pow(0.5).mean())

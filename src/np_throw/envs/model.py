@@ -23,6 +23,7 @@ from np_throw.config import PLANAR_JOINTS, EnvConfig
 
 ENV_BIT, ROBOT_BIT, OBJECT_BIT = 1, 2, 4
 LINK_BODIES = ("upper_arm", "forearm", "wrist")
+ARM_GEOMS = ("base_link", "upper_arm_geom", "forearm_geom", "wrist_1_geom", "wrist_2_geom")  # the robot but the tray
 CONTACT_FOUND_FORCE = (1 << int(mujoco.mjtConDataField.mjCONDATA_FOUND)) | (
     1 << int(mujoco.mjtConDataField.mjCONDATA_FORCE)
 )
@@ -220,6 +221,8 @@ def build_spec(cfg: EnvConfig, with_object: bool = True) -> mujoco.MjSpec:
     contact_sensor("tray_contact", "tray", CONTACT_FOUND_FORCE)
     contact_sensor("floor_contact", "floor", CONTACT_FOUND)
     contact_sensor("stand_contact", "stand", CONTACT_FOUND)
+    for geom in ARM_GEOMS:  # the object on the arm instead of the tray: not a throw
+        contact_sensor(f"arm_contact_{geom}", geom, CONTACT_FOUND)
 
 
     frame_sensors(spec, with_object=True)

@@ -25,6 +25,7 @@ import numpy as np
 
 from np_throw.config import PLANAR_JOINTS, EnvConfig
 from np_throw.envs.model import (
+    ARM_GEOMS,
     ModelIndex,
     build_model,
     object_aabb,
@@ -48,6 +49,7 @@ class SubstepRecord:
     floor_contact: np.ndarray  # bool, object touches the floor
     stand_contact: np.ndarray  # bool, object touches the stand
     robot_env_contact: np.ndarray  # bool, arm or tray touches floor or stand
+    arm_contact: np.ndarray  # bool, object touches the robot other than the tray
     ee_speed: np.ndarray  # m/s, tray-site linear speed
     slipping: np.ndarray  # bool, kinetic friction in use
 
@@ -268,6 +270,7 @@ class BatchSim:
             stand_contact=sd[..., s["stand_contact"].start] > 0,
             robot_env_contact=(sd[..., s["robot_floor_contact"].start] > 0)
             | (sd[..., s["robot_stand_contact"].start] > 0),
+            arm_contact=np.any([sd[..., s[f"arm_contact_{g}"].start] > 0 for g in ARM_GEOMS], axis=0),
             ee_speed=np.linalg.norm(sd[..., s["tray_linvel"]], axis=-1),
             slipping=on & (rel_vx > self.cfg.sim.slip_speed),
         )

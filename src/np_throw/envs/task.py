@@ -131,6 +131,7 @@ class Outcome:
     release_vel: torch.Tensor  # [N, 2] m/s, object vx, vz at release
     num_releases: torch.Tensor  # tray-contact -> no-contact transitions before crossing (hops + 1)
     max_ee_speed: torch.Tensor  # m/s
+    arm_hit: torch.Tensor  # bool, the object touched the robot other than the tray
 
     @classmethod
     def zeros(cls, n: int, dtype: torch.dtype = torch.float32) -> Outcome:
@@ -139,7 +140,8 @@ class Outcome:
         b = torch.zeros(n, dtype=torch.bool)
         return cls(success=b.clone(), crossed=b.clone(), cross_x=f.clone(), error=f.clone() + float("inf"),
                    min_dist=f.clone() + float("inf"), released=b.clone(), release_time=f.clone(),
-                   release_vel=torch.zeros(n, 2, dtype=dtype), num_releases=f.clone(), max_ee_speed=f.clone())
+                   release_vel=torch.zeros(n, 2, dtype=dtype), num_releases=f.clone(), max_ee_speed=f.clone(),
+                   arm_hit=b.clone())
 
     def reset(self, mask: torch.Tensor) -> None:
         """Clear the episodes in ``mask``."""

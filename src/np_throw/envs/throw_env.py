@@ -32,7 +32,7 @@ CRITIC_KEYS = {
 }
 OUTCOME_KEYS = {
     "success": 1, "crossed": 1, "cross_x": 1, "error": 1, "min_dist": 1, "released": 1,
-    "release_time": 1, "release_vel": 2, "num_releases": 1, "max_ee_speed": 1,
+    "release_time": 1, "release_vel": 2, "num_releases": 1, "max_ee_speed": 1, "arm_hit": 1,
 }
 
 
@@ -110,7 +110,7 @@ class ThrowEnv(EnvBase):
         self.observation_spec = Composite(
             policy=comp({"object": 5, "target": 2}),
             critic=comp(CRITIC_KEYS, binary=("thrown",)),
-            outcome=comp(OUTCOME_KEYS, binary=("success", "crossed", "released")),
+            outcome=comp(OUTCOME_KEYS, binary=("success", "crossed", "released", "arm_hit")),
             reward_terms=comp({k: 1 for k in REWARD_TERMS}),
             shape=(n,), device=dev,
         )
@@ -226,7 +226,9 @@ class ThrowEnv(EnvBase):
         self._steps += 1
         ground = torch.from_numpy(rec.floor_contact.any(1))
         robot_hit = torch.from_numpy(rec.robot_env_contact.any(1))
-        terminated = (ground | robot_hit) & ~failed
+        arm_hit = torch.from_numpy(rec.arm_contact.any(1)) & ~failed
+        self._outcome.arm_hit |= arm_hit
+        terminated = (ground | robot_hit | (arm_hit & self.cfg.task.end_on_arm_contact)) & ~failed
         thrown = ~contact[:, -1]
         last = cmd[:, -1]
         terms = task.reward_terms(
