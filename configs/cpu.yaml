@@ -2,8 +2,11 @@
 # One command, two hours of training: the paper's reward plus a one-time basket bonus until the
 # policy throws, then (train.reward_schedule, at 8.4 M frames) without the live term and with
 # velocity-to-target counted only after the release; the networks' inner layers in bfloat16
-# (train.matmul_dtype). Run 17: 37.5 M frames in 120 min, 70.4 % on 4096 configs at 1 kHz
-# (the shipped policy); the same recipe in float32 (run 16) gave 40.2 %.
+# (train.matmul_dtype). Run 17 (seed 0, before eval_every and the arm-contact rule,
+# env.task.end_on_arm_contact): 37.5 M frames in 120 min, 70.4 % on 4096 configs at 1 kHz, 68.9 %
+# under the rule (the shipped policy); the same recipe in float32 (run 16) gave 40.2 %. Seed 1
+# without the rule learned to drop the object onto the arm (run 18); with it (run 19): 22.5 M frames in 80 min,
+# 39.3 % at 1 kHz, levelling off like run 16: run 17 may be a lucky seed.
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
 # a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
 # while episodes grew, runs 1-2), the reward schedule (the paper's live and velocity-to-target
@@ -22,6 +25,8 @@ train:
   total_frames: 37486592  # 572 iterations: run 17's two hours here
   max_wall_time_s: 7200
   matmul_dtype: bfloat16
+  eval_every: 40  # deterministic evaluation on 1024 fixed configurations every 40 iterations
+  # (~8 s each, 1.5 % of the time): best.pt is the best of those, progress.csv logs them
   actor_hidden: [256, 256, 128]
   critic_hidden: [256, 256, 128]
   lr: 0.001
