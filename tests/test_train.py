@@ -197,8 +197,8 @@ def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(t
     from np_throw.config import load_config
     from np_throw.train import Trainer
 
-    cfg = load_config(ROOT / "configs" / "tiny.yaml", ["train.total_frames=384", "train.eval_every=2",
-                                                       "train.eval_configs=6", "train.eval_timestep=0.001"])
+    overrides = ["train.total_frames=384", "train.eval_every=2", "train.eval_timestep=0.001"]
+    cfg = load_config(ROOT / "configs" / "tiny.yaml", [*overrides, "train.eval_configs=6"])
     Trainer(cfg, tmp_path).run()
     df = pd.read_csv(tmp_path / "progress.csv")
     assert df["eval_success"].notna().tolist() == [False, True, True]  # every 2nd iteration and the last
@@ -214,9 +214,7 @@ def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(t
     assert summary["success_rate"] == pytest.approx(best["eval_success"])
     assert summary["mean_error_m"] == pytest.approx(best["eval_error_m"], rel=1e-6)
     # a resumed run evaluates on the same configurations: the last policy evaluates the same again
-    again = Trainer(load_config(ROOT / "configs" / "tiny.yaml", ["train.total_frames=384", "train.eval_every=2",
-                                                                 "train.eval_configs=99",
-                                                                 "train.eval_timestep=0.001"]), tmp_path)
+    again = Trainer(load_config(ROOT / "configs" / "tiny.yaml", [*overrides, "train.eval_configs=99"]), tmp_path)
     again.load(tmp_path / "latest.pt")
     assert len(again.evaluator.table) == 6
     assert again.periodic_eval(last=True)["eval_error_m"] == pytest.approx(df["eval_error_m"].iloc[-1], rel=1e-6)
