@@ -198,9 +198,12 @@ def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(t
     from np_throw.train import Trainer
 
     overrides = ["train.total_frames=384", "train.eval_every=2", "train.eval_timestep=0.001"]
-    cfg = load_config(ROOT / "configs" / "tiny.yaml", [*overrides, "train.eval_configs=6"])
+    cfg = load_config(ROOT / "configs" / "tiny.yaml", [*overrides, "train.eval_configs=6", "train.snapshot_every=2"])
     Trainer(cfg, tmp_path).run()
     df = pd.read_csv(tmp_path / "progress.csv")
+    snapshot = torch.load(tmp_path / "snapshots" / "iter_0002.pt", weights_only=False)
+    assert sorted(p.name for p in (tmp_path / "snapshots").iterdir()) == ["iter_0002.pt"]
+    assert snapshot["iteration"] == 2 and snapshot["frames"] == 256
     assert df["eval_success"].notna().tolist() == [False, True, True]  # every 2nd iteration and the last
     assert (df["eval_s"].dropna() > 0).all()
     assert len(pd.read_csv(tmp_path / "eval_configs.csv")) == 6
@@ -220,8 +223,10 @@ def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(t
     assert again.periodic_eval(last=True)["eval_error_m"] == pytest.approx(df["eval_error_m"].iloc[-1], rel=1e-6)
 
 
-def test_bad_eval_settings_are_a_clear_error() -> None:
+def test_bad_eval_and_snapshot_settings_are_a_clear_error() -> None:
     from np_throw.config import ConfigError, load_config
 
     with pytest.raises(ConfigError, match="train.eval_every"):
         load_config(ROOT / "configs" / "tiny.yaml", ["train.eval_every=-1"])
+    with pytest.raises(ConfigError, match="train.snapshot_every"):
+        load_config(ROOT / "configs" / "tiny.yaml", ["train.snapshot_every=-2"])

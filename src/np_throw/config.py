@@ -471,6 +471,8 @@ class TrainConfig:
     # (autocast; first and last layers stay float32): a 1.4x faster PPO update on this machine
     # kind's AMX CPU (scripts/bench_update.py); saved with the run, so evaluation uses the same numerics
     checkpoint_every: int = 1  # iterations between checkpoints
+    snapshot_every: int = 0  # also keep a copy of the checkpoint every this many iterations as
+    # <run_dir>/snapshots/iter_NNNN.pt (to evaluate or study the policy as it was then); 0: off
     eval_every: int = 0  # iterations between deterministic evaluations on a fixed set of
     # configurations (and one after the last iteration); best.pt is then the best evaluated policy,
     # otherwise the best single-batch training success. 0: off. Counts as training time.
@@ -490,7 +492,8 @@ class TrainConfig:
             _check(int(getattr(self, name)) >= 1, f"train.{name}", f"must be >= 1, got {getattr(self, name)}")
         for name in ("lr", "kl_target", "clip", "lr_min", "lr_max", "reward_scale"):
             _check(getattr(self, name) > 0, f"train.{name}", f"must be > 0, got {getattr(self, name)}")
-        _check(self.eval_every >= 0, "train.eval_every", f"must be >= 0 (0: off), got {self.eval_every}")
+        for name in ("eval_every", "snapshot_every"):
+            _check(getattr(self, name) >= 0, f"train.{name}", f"must be >= 0 (0: off), got {getattr(self, name)}")
         _check(self.eval_configs >= 1, "train.eval_configs", f"must be >= 1, got {self.eval_configs}")
         _check(self.eval_timestep is None or self.eval_timestep > 0, "train.eval_timestep",
                f"must be > 0 or null, got {self.eval_timestep}")

@@ -109,6 +109,7 @@ class Trainer:
     def save(self, name: str) -> Path:
         """Write ``<run_dir>/<name>`` atomically."""
         path = self.run_dir / name
+        path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp")
         torch.save(self.state(), tmp)
         os.replace(tmp, path)
@@ -272,6 +273,8 @@ class Trainer:
                     self.save("best.pt")
                 if self.iteration % t.checkpoint_every == 0:
                     self.save("latest.pt")
+                if t.snapshot_every and self.iteration % t.snapshot_every == 0:
+                    self.save(f"snapshots/iter_{self.iteration:04d}.pt")
                 bar.update(batch.numel())
                 bar.set_postfix(fps=f"{fps:.0f}", success=f"{sr:.3f}", ret=f"{stats['mean_return']:.1f}")
                 print(f"iter {self.iteration:4d}  frames {self.frames:>10d}  {fps:7.0f} f/s  "
