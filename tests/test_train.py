@@ -21,6 +21,11 @@ def run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
 
 
+def run_script(name: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+
+
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run_dir = tmp_path_factory.mktemp("runs") / "tiny"
@@ -204,6 +209,17 @@ def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(t
     snapshot = torch.load(tmp_path / "snapshots" / "iter_0002.pt", weights_only=False)
     assert sorted(p.name for p in (tmp_path / "snapshots").iterdir()) == ["iter_0002.pt"]
     assert snapshot["iteration"] == 2 and snapshot["frames"] == 256
+    # scripts/snapshot_study.py judges the snapshot on the run's evaluation set: its bands add up
+    # to the periodic evaluation of the same iteration
+    res = run_script("snapshot_study.py", str(tmp_path), "env.sim.timestep=0.001")
+    assert res.returncode == 0, res.stderr[-3000:]
+    study = pd.read_csv(tmp_path / "snapshot_study.csv")
+    assert study["iteration"].unique().tolist() == [2] and len(study) == 4
+    r_t = pd.read_csv(tmp_path / "eval_configs.csv")["r_t"]
+    counts = pd.cut(r_t, [1.5, 2.0, 2.5, 3.0, 3.5], include_lowest=True).value_counts(sort=False).to_numpy()
+    total = (study["success"].fillna(0.0).to_numpy() * counts).sum() / counts.sum()
+    assert total == pytest.approx(df.loc[df["iteration"] == 2, "eval_success"].item())
+    assert (tmp_path / "snapshot_study.png").is_file()
     assert df["eval_success"].notna().tolist() == [False, True, True]  # every 2nd iteration and the last
     assert (df["eval_s"].dropna() > 0).all()
     assert len(pd.read_csv(tmp_path / "eval_configs.csv")) == 6
