@@ -6,7 +6,8 @@
 # env.task.end_on_arm_contact): 37.5 M frames in 120 min, 70.4 % on 4096 configs at 1 kHz, 68.9 %
 # under the rule (the shipped policy); the same recipe in float32 (run 16) gave 40.2 %. Seed 1
 # without the rule learned to drop the object onto the arm (run 18); with it (run 19): 22.5 M frames in 80 min,
-# 39.3 % at 1 kHz, levelling off like run 16: run 17 may be a lucky seed.
+# 39.3 % at 1 kHz, levelling off like run 16; seed 2 with it (run 20): 31.3 M frames in 120 min,
+# 43.8 %, the same flick. Expect ~44 % after two hours, ~70 % with a lucky seed.
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
 # a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
 # while episodes grew, runs 1-2), the reward schedule (the paper's live and velocity-to-target
