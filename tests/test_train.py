@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -10,6 +11,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import torch
+import yaml
 
 from np_throw.evaluate import evaluate
 from np_throw.train import PROGRESS_COLUMNS
@@ -41,6 +43,12 @@ def test_two_iterations_write_progress_and_checkpoints(tiny_run: Path) -> None:
     assert df["frames"].tolist() == [128, 256]
     assert (df["frames_per_s"] > 0).all() and df["lr"].notna().all()
     assert (tiny_run / "latest.pt").is_file() and (tiny_run / "config.yaml").is_file()
+    # the policy's entropy, estimated from 128 actions (standard error ~0.03): a tanh-squashed action
+    # in [-1, 1]^A has at most A log 2 (the uniform), the initial unit-std policy ~0.67 per joint;
+    # 0 would mean it is not measured
+    n_act = len(yaml.safe_load((tiny_run / "config.yaml").read_text())["env"]["robot"]["active_joints"])
+    entropy = df["entropy"]
+    assert ((entropy > 0.3 * n_act) & (entropy < math.log(2) * n_act + 0.25)).all(), entropy.tolist()
 
 
 def test_resume_continues_without_losing_iterations(tiny_run: Path, tmp_path: Path) -> None:

@@ -50,7 +50,7 @@ PROGRESS_COLUMNS = [
 
 # progress.csv column -> ClipPPOLoss output it averages over the minibatches
 LOSS_LOGS = {"loss_objective": "loss_objective", "loss_critic": "loss_critic", "loss_entropy": "loss_entropy",
-             "kl": "kl_approx", "entropy": "entropy"}
+             "kl": "kl_approx"}
 
 
 def resolve_device(name: str) -> torch.device:
@@ -180,7 +180,11 @@ class Trainer:
                     self.lr = min(self.lr * 1.5, t.lr_max)
                 for g in self.optim.param_groups:
                     g["lr"] = self.lr
-        return {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
+        out = {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
+        # the collecting policy's entropy, -E[log pi(a|s)] over the batch (the loss reports one only
+        # with the entropy bonus on, and TanhNormal has no closed form)
+        out["entropy"] = -float(flat.get(self.loss.tensor_keys.sample_log_prob).mean())
+        return out
 
     def periodic_eval(self, last: bool) -> dict[str, float]:
         """The ``train.eval_every`` evaluation when this iteration (or the ``last``) is due one."""
