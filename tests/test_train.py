@@ -206,6 +206,24 @@ def test_max_wall_time_stops_after_the_iteration_that_reaches_it(tmp_path: Path)
     assert again.iteration == 1
 
 
+def test_resume_continues_the_random_streams(tmp_path: Path) -> None:
+    from np_throw.config import load_config
+    from np_throw.train import Trainer
+
+    cfg = load_config(ROOT / "configs" / "tiny.yaml")
+    trainer = Trainer(cfg, tmp_path)
+    trainer.run()
+    gen = trainer.env.base_env.generator
+    following = (torch.rand(4), torch.rand(4, generator=gen))  # what an uninterrupted run draws next
+    again = Trainer(cfg, tmp_path)  # seeds both streams from train.seed, as at the start
+    restarted = (torch.rand(4), torch.rand(4, generator=again.env.base_env.generator))
+    again = Trainer(cfg, tmp_path)
+    again.load(tmp_path / "latest.pt")
+    resumed = (torch.rand(4), torch.rand(4, generator=again.env.base_env.generator))
+    for a, b, c in zip(following, resumed, restarted, strict=True):
+        assert torch.equal(a, b) and not torch.equal(a, c)
+
+
 def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(tmp_path: Path) -> None:
     from np_throw.config import load_config
     from np_throw.train import Trainer

@@ -104,6 +104,7 @@ class Trainer:
             "vecnorm": None if vn is None else vn.state_dict(), "iteration": self.iteration, "frames": self.frames,
             "wall": self.wall, "lr": self.lr, "best_success": self.best_success, "config": to_dict(self.cfg),
             "curriculum_level": self.level,
+            "rng": {"torch": torch.get_rng_state(), "env": self.env.base_env.generator.get_state()},
         }
 
     def save(self, name: str) -> Path:
@@ -116,7 +117,7 @@ class Trainer:
         return path
 
     def load(self, path: Path) -> None:
-        """Restore networks, optimizer, normalization and counters."""
+        """Restore networks, optimizer, normalization, counters and random-number streams."""
         ck = torch.load(path, map_location="cpu", weights_only=False)
         self.actor.load_state_dict(ck["actor"])
         self.critic.load_state_dict(ck["critic"])
@@ -126,6 +127,9 @@ class Trainer:
             vn.load_state_dict(ck["vecnorm"])
         self.iteration, self.frames, self.wall = ck["iteration"], ck["frames"], ck["wall"]
         self.lr, self.best_success = ck["lr"], ck["best_success"]
+        if "rng" in ck:  # continue the random streams rather than restart them from train.seed
+            torch.set_rng_state(ck["rng"]["torch"])
+            self.env.base_env.generator.set_state(ck["rng"]["env"])
         if self.curriculum is not None:
             self.curriculum.level = float(ck.get("curriculum_level", 0.0))
             self.curriculum.apply()

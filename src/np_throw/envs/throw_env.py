@@ -302,6 +302,11 @@ class ThrowEnv(EnvBase):
         }, batch_size=[n])
         return out.to(self.device) if self.device.type != "cpu" else out
 
+    @property
+    def generator(self) -> torch.Generator:
+        """Draws the episodes' configurations; its state travels with training checkpoints."""
+        return self._gen
+
     def _set_seed(self, seed: int | None) -> int | None:
         self._gen.manual_seed(0 if seed is None else int(seed))
         return seed
