@@ -7,7 +7,9 @@
 # under the rule (the shipped policy); the same recipe in float32 (run 16) gave 40.2 %. Seed 1
 # without the rule learned to drop the object onto the arm (run 18); with it (run 19): 22.5 M frames in 80 min,
 # 39.3 % at 1 kHz, levelling off like run 16; seed 2 with it (run 20): 31.3 M frames in 120 min,
-# 43.8 %, the same flick. Expect ~44 % after two hours, ~70 % with a lucky seed.
+# 43.8 %, the same flick; seed 0 with the rule flicks too (run 21, 30-min screen), and counting
+# position_error only after the release did not help (run 22: 42.7 %). Expect ~44 % after two
+# hours; run 17's 70 % came without the rule.
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
 # a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
 # while episodes grew, runs 1-2), the reward schedule (the paper's live and velocity-to-target
