@@ -344,15 +344,17 @@ def test_after_release_only_terms_count_once_the_object_has_left_the_tray() -> N
         load_config(None, ["env.reward.after_release_only=[speed]"])
 
 
-@pytest.mark.parametrize("end", [True, False])
-def test_object_on_the_arm_ends_the_episode(end: bool) -> None:
+@pytest.mark.parametrize(("end", "thrown_on_arm"), [(True, True), (False, True), (False, False)])
+def test_object_on_the_arm_ends_the_episode(end: bool, thrown_on_arm: bool) -> None:
     """An object dropped onto the forearm is a failed throw, not a flight that earns the live
-    term (unless task.end_on_arm_contact is off, the paper's termination)."""
+    term (unless task.end_on_arm_contact is off, the paper's termination); with
+    task.thrown_on_arm off it stays in play but earns no live term while on the arm."""
     import mujoco
 
     from np_throw.envs.model import build_model
 
-    env = make_env(num_envs=1, normalize=False, overrides=[f"task.end_on_arm_contact={str(end).lower()}"])
+    env = make_env(num_envs=1, normalize=False, overrides=[
+        f"task.end_on_arm_contact={str(end).lower()}", f"task.thrown_on_arm={str(thrown_on_arm).lower()}"])
     base = env.base_env
     q0 = torch.tensor([-0.3, 0.6, -0.3])
     base.stage_reset(q0=q0, target=torch.tensor([2.0, 0.5]), object=torch.tensor([0.3, 0.1, 0.1, 0.3, 0.3]))
@@ -378,9 +380,11 @@ def test_object_on_the_arm_ends_the_episode(end: bool) -> None:
     assert hit_at is not None and hit_at >= 1  # it fell for a while first
     assert nxt["terminated"].item() == end
     assert nxt["outcome", "success"].item() == 0
-    if not end:  # the exploit: resting on the arm counts as thrown and alive
+    if not end:  # the exploit: resting on the arm counts as thrown and alive, unless thrown_on_arm is off
         for _ in range(3):
             td = nxt.clone()
             td["action"] = torch.zeros(1, 3)
             nxt = env.step(td)["next"]
-        assert nxt["reward_terms", "live_thrown"].item() == 1.0 and nxt["outcome", "arm_hit"].item()
+            assert not nxt["terminated"].item()
+        assert nxt["reward_terms", "live_thrown"].item() == float(thrown_on_arm)
+        assert nxt["outcome", "arm_hit"].item()

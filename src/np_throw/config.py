@@ -183,6 +183,9 @@ class TaskConfig:
     # but the tray ends the episode like touching the floor (a failed throw). Without it an
     # object that falls back onto the arm and rests there counts as flying and earns the live
     # term every step (training seed 1 of configs/cpu.yaml learned only that, docs/training.md)
+    thrown_on_arm: bool = True  # the object touching the arm counts as thrown (the paper's flag:
+    # no contact with the tray). false: it does not, so an object resting on the arm earns no
+    # live term and the exploit above pays nothing without ending the episode on every touch
 
 
 @dataclass

@@ -230,6 +230,8 @@ class ThrowEnv(EnvBase):
         self._outcome.arm_hit |= arm_hit
         terminated = (ground | robot_hit | (arm_hit & self.cfg.task.end_on_arm_contact)) & ~failed
         thrown = ~contact[:, -1]
+        if not self.cfg.task.thrown_on_arm:
+            thrown &= ~torch.from_numpy(rec.arm_contact[:, -1])
         last = cmd[:, -1]
         terms = task.reward_terms(
             live=~terminated, thrown=thrown, p_obj=obj_xz[:, -1], v_obj=obj_vxz[:, -1], p_target=self._target,
