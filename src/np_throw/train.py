@@ -121,7 +121,10 @@ class Trainer:
         ck = torch.load(path, map_location="cpu", weights_only=False)
         self.actor.load_state_dict(ck["actor"])
         self.critic.load_state_dict(ck["critic"])
-        self.optim.load_state_dict(ck["optim"])
+        if "optim" in ck:
+            self.optim.load_state_dict(ck["optim"])
+        else:  # a shipped checkpoint (checkpoints/) keeps no optimizer state
+            print(f"{path}: no optimizer state, Adam starts afresh", flush=True)
         vn = vecnorm_of(self.env)
         if vn is not None and ck.get("vecnorm") is not None:
             vn.load_state_dict(ck["vecnorm"])
