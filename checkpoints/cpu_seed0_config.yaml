@@ -1,3 +1,5 @@
+# Resolved config of checkpoints/cpu_seed0.pt: run 17 of docs/training.md (configs/cpu.yaml, seed 0,
+# 572 iterations) continued 128 iterations with the arm settings below (run 25).
 env:
   sim:
     timestep: 0.002
@@ -140,11 +142,14 @@ env:
     success_radius: 0.25
     action_type: jerk
     obs_history: 1
+    obs_norm_decay: 0.9999
+    end_on_arm_contact: false
+    thrown_on_arm: false
 train:
   num_envs: 1024
   horizon: 64
   total_frames: 100000000
-  max_wall_time_s: 7200.0
+  max_wall_time_s: 10200.0
   actor_hidden:
   - 256
   - 256
@@ -173,6 +178,11 @@ train:
   device: cpu
   matmul_dtype: bfloat16
   checkpoint_every: 1
+  snapshot_every: 20
+  eval_every: 40
+  eval_configs: 1024
+  eval_seed: 1000000
+  eval_timestep: null
   curriculum: null
   curriculum_threshold: 0.8
   curriculum_step: 0.1

@@ -388,3 +388,30 @@ def test_object_on_the_arm_ends_the_episode(end: bool, thrown_on_arm: bool) -> N
             assert not nxt["terminated"].item()
         assert nxt["reward_terms", "live_thrown"].item() == float(thrown_on_arm)
         assert nxt["outcome", "arm_hit"].item()
+
+
+@pytest.mark.parametrize("decay", [1.0, 0.9999])
+def test_observation_statistics_are_the_mean_of_everything_seen(decay: float) -> None:
+    """task.obs_norm_decay 1.0 (the default): the normalization's mean is the mean of every
+    observation so far; torchrl's 0.9999 weighs each step by 1 - decay**(envs x width) and
+    is not (at 1024 envs it forgets within a few steps)."""
+    from np_throw.envs import vecnorm_of
+
+    n, steps = 32, 12
+    raw = make_env(num_envs=n, seed=3, normalize=False)
+    normed = make_env(num_envs=n, seed=3, overrides=[f"task.obs_norm_decay={decay}"])
+    key = ("policy", "qd")
+    gen = torch.Generator().manual_seed(0)
+    td_raw, td_n = raw.reset(), normed.reset()
+    seen = [td_raw[key]]
+    for _ in range(steps):
+        action = 2 * torch.rand(n, 3, generator=gen) - 1
+        td_raw["action"], td_n["action"] = action, action.clone()
+        td_raw = raw.step(td_raw)["next"]
+        td_n = normed.step(td_n)["next"]
+        seen.append(td_raw[key])
+    vn = vecnorm_of(normed)
+    loc = vn.state_dict()["_extra_state"]["loc.-|-.policy.-|-.qd"]
+    mean = torch.cat(seen).mean(0)
+    assert vn.decay == decay and mean.abs().max() > 0.05
+    assert torch.allclose(loc, mean, atol=1e-4) == (decay == 1.0)

@@ -32,7 +32,8 @@ def make_env(cfg: EnvConfig | str | dict | None = None, num_envs: int = 16, seed
 
     cfg: an EnvConfig, a YAML path (its ``env:`` section), a dict, or None for the paper's;
     overrides: ``key=value`` strings applied on top (e.g. ``"sim.timestep=0.001"``).
-    The observation normalization keeps running statistics over the batch (VecNormV2);
+    The observation normalization keeps running statistics over the batch (VecNormV2, its
+    decay ``task.obs_norm_decay``);
     freeze it for evaluation with ``env.transform[...].freeze()``.
     """
     cfg = load_env_config(cfg, overrides)
@@ -42,7 +43,8 @@ def make_env(cfg: EnvConfig | str | dict | None = None, num_envs: int = 16, seed
         hist = [*POLICY_STATE_KEYS, LAST_ACTION_KEY]
         transforms.append(CatFrames(N=cfg.task.obs_history, dim=-1, in_keys=hist, out_keys=hist))
     if normalize:
-        transforms.append(VecNormV2(in_keys=POLICY_KEYS + CRITIC_OBS_KEYS, reduce_batch_dims=True))
+        transforms.append(VecNormV2(in_keys=POLICY_KEYS + CRITIC_OBS_KEYS, reduce_batch_dims=True,
+                                    decay=cfg.task.obs_norm_decay))
     transforms += [StepCounter(cfg.task.horizon), RewardSum()]
     return TransformedEnv(base, Compose(*transforms))
 
