@@ -181,7 +181,7 @@ class TaskConfig:
     obs_history: int = 1  # stacked (q, qd, qdd, last action) frames in the policy obs
     obs_norm_decay: float = 1.0  # VecNormV2's decay: 1.0 keeps the mean and variance of every
     # observation so far (rl-games' running mean, the paper's); torchrl's default 0.9999 weighs
-    # each step by 1 - decay**(envs x width), which at 1024 envs forgets within ~5 steps, so the
+    # each step by 1 - decay**(envs x width), which at 1024 envs forgets within ~4 steps, so the
     # statistics follow the phase of the episodes in flight (docs/training.md, run 25)
     end_on_arm_contact: bool = True  # not in the paper: the object touching the robot anywhere
     # but the tray ends the episode like touching the floor (a failed throw). Without it an
