@@ -10,8 +10,8 @@
 # 43.8 %, the same flick; seed 0 with the rule flicks too (run 21, 30-min screen), and counting
 # position_error only after the release did not help (run 22: 42.7 %). Expect ~44 % after two
 # hours; run 17's 70 % came without the rule. All these runs normalized observations with
-# torchrl's VecNormV2 decay 0.9999 (statistics over the last ~4 steps); task.obs_norm_decay now
-# defaults to 1.0 (the mean of all observations), untried in a full run of this recipe (run 25).
+# torchrl's VecNormV2 decay 0.9999 (task.obs_norm_decay): statistics over the last ~4 steps, which
+# swing with the episodes' phase and collapsed run 25; a long-run normalization is still to do.
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
 # a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
 # while episodes grew, runs 1-2), the reward schedule (the paper's live and velocity-to-target

@@ -390,14 +390,14 @@ def test_object_on_the_arm_ends_the_episode(end: bool, thrown_on_arm: bool) -> N
         assert nxt["outcome", "arm_hit"].item()
 
 
-@pytest.mark.parametrize("decay", [1.0, 0.9999])
-def test_observation_statistics_are_the_mean_of_everything_seen(decay: float) -> None:
-    """task.obs_norm_decay 1.0 (the default): the normalization's mean is the mean of every
-    observation so far; torchrl's 0.9999 weighs each step by 1 - decay**(envs x width) and
-    is not (at 1024 envs it forgets within a few steps)."""
+@pytest.mark.parametrize("decay", [1 - 1e-6, 0.9999])
+def test_observation_statistics_follow_obs_norm_decay(decay: float) -> None:
+    """task.obs_norm_decay reaches VecNormV2: close to 1 its mean is the mean of every
+    observation so far; torchrl's 0.9999 (the default) weighs each step by
+    1 - decay**(envs x width) and forgets (at 1024 envs within a few steps)."""
     from np_throw.envs import vecnorm_of
 
-    n, steps = 32, 12
+    n, steps = 512, 12  # 1 - 0.9999**(512 x 3) = 0.14 per step
     raw = make_env(num_envs=n, seed=3, normalize=False)
     normed = make_env(num_envs=n, seed=3, overrides=[f"task.obs_norm_decay={decay}"])
     key = ("policy", "qd")
@@ -411,7 +411,11 @@ def test_observation_statistics_are_the_mean_of_everything_seen(decay: float) ->
         td_n = normed.step(td_n)["next"]
         seen.append(td_raw[key])
     vn = vecnorm_of(normed)
-    loc = vn.state_dict()["_extra_state"]["loc.-|-.policy.-|-.qd"]
+    state = vn.state_dict()["_extra_state"]
+    count = state["count.-|-.policy.-|-.qd"].double()
+    loc = state["loc.-|-.policy.-|-.qd"] / (1 - torch.exp(count * math.log(decay))).float()  # bias-corrected
     mean = torch.cat(seen).mean(0)
     assert vn.decay == decay and mean.abs().max() > 0.05
-    assert torch.allclose(loc, mean, atol=1e-4) == (decay == 1.0)
+    assert torch.allclose(loc, mean, atol=2e-3) == (decay > 0.9999)
+    with pytest.raises(ConfigError, match="task.obs_norm_decay"):
+        load_env_config(None, ["task.obs_norm_decay=1.0"])
