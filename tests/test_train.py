@@ -224,23 +224,20 @@ def test_resume_continues_the_random_streams(tmp_path: Path) -> None:
         assert torch.equal(a, b) and not torch.equal(a, c)
 
 
-def test_resume_from_a_checkpoint_without_optimizer_state(tmp_path: Path) -> None:
+def test_resume_from_a_checkpoint_without_optimizer_state(tiny_run: Path, tmp_path: Path) -> None:
     """A shipped checkpoint (checkpoints/, optimizer stripped) continues training: the networks
     and counters come back, Adam starts afresh."""
     from np_throw.config import load_config
     from np_throw.train import Trainer
 
-    cfg = load_config(ROOT / "configs" / "tiny.yaml")
-    trainer = Trainer(cfg, tmp_path)
-    trainer.run()
-    ck = torch.load(tmp_path / "latest.pt", weights_only=False)
+    ck = torch.load(tiny_run / "latest.pt", weights_only=False)
     del ck["optim"]
     torch.save(ck, tmp_path / "stripped.pt")
-    again = Trainer(cfg, tmp_path)
+    again = Trainer(load_config(ROOT / "configs" / "tiny.yaml"), tmp_path)
     again.load(tmp_path / "stripped.pt")
-    assert again.iteration == trainer.iteration and again.frames == trainer.frames
-    for a, b in zip(trainer.actor.parameters(), again.actor.parameters(), strict=True):
-        assert torch.equal(a, b)
+    assert again.iteration == ck["iteration"] and again.frames == ck["frames"]
+    for name, value in again.actor.state_dict().items():
+        assert torch.equal(value, ck["actor"][name])
     assert not again.optim.state  # no moments yet
 
 
