@@ -390,10 +390,10 @@ def test_object_on_the_arm_ends_the_episode(end: bool, thrown_on_arm: bool) -> N
         assert nxt["outcome", "arm_hit"].item()
 
 
-@pytest.mark.parametrize("decay", [1 - 1e-6, 0.9999])
+@pytest.mark.parametrize("decay", [1.0, 0.9999])
 def test_observation_statistics_follow_obs_norm_decay(decay: float) -> None:
-    """task.obs_norm_decay reaches VecNormV2: close to 1 its mean is the mean of every
-    observation so far; torchrl's 0.9999 (the default) weighs each step by
+    """task.obs_norm_decay reaches the normalization: at 1.0 (the default) its mean and
+    variance are those of every observation so far; torchrl's 0.9999 weighs each step by
     1 - decay**(envs x width) and forgets (at 1024 envs within a few steps)."""
     from np_throw.envs import vecnorm_of
 
@@ -411,11 +411,28 @@ def test_observation_statistics_follow_obs_norm_decay(decay: float) -> None:
         td_n = normed.step(td_n)["next"]
         seen.append(td_raw[key])
     vn = vecnorm_of(normed)
-    state = vn.state_dict()["_extra_state"]
-    count = state["count.-|-.policy.-|-.qd"].double()
-    loc = state["loc.-|-.policy.-|-.qd"] / (1 - torch.exp(count * math.log(decay))).float()  # bias-corrected
-    mean = torch.cat(seen).mean(0)
+    seen = torch.cat(seen)
+    mean, std = seen.mean(0), seen.std(0, correction=0)
     assert vn.decay == decay and mean.abs().max() > 0.05
-    assert torch.allclose(loc, mean, atol=2e-3) == (decay > 0.9999)
-    with pytest.raises(ConfigError, match="task.obs_norm_decay"):
-        load_env_config(None, ["task.obs_norm_decay=1.0"])
+    assert torch.allclose(vn.loc[key], mean, atol=2e-3) == (decay == 1.0)
+    assert torch.allclose(vn.scale[key], std, rtol=2e-3) == (decay == 1.0)
+    for bad in ("0.0", "1.5"):
+        with pytest.raises(ConfigError, match="task.obs_norm_decay"):
+            load_env_config(None, [f"task.obs_norm_decay={bad}"])
+
+
+def test_whole_run_normalization_of_a_constant_feature_is_finite() -> None:
+    """At decay 1.0 torchrl's E[x^2] - E[x]^2 rounds below 0 for a feature that never varies (the
+    easy config's single object): RunningNorm keeps it at 0, and the observations finite."""
+    from np_throw.envs import vecnorm_of
+
+    env = make_env("configs/easy.yaml", num_envs=64, seed=0)
+    gen = torch.Generator().manual_seed(0)
+    td = env.reset()
+    for _ in range(10):
+        td["action"] = 2 * torch.rand(64, 3, generator=gen) - 1
+        td = env.step(td)["next"]
+        for key, value in td.items(True, True):
+            if value.is_floating_point():
+                assert torch.isfinite(value).all(), key
+    assert vecnorm_of(env).decay == 1.0 and td["policy", "object"].abs().max() < 1.0

@@ -179,11 +179,11 @@ class TaskConfig:
     success_radius: float = 0.25  # m
     action_type: str = "jerk"  # jerk | acceleration | velocity
     obs_history: int = 1  # stacked (q, qd, qdd, last action) frames in the policy obs
-    obs_norm_decay: float = 0.9999  # VecNormV2's decay (torchrl's default, every run so far). It
-    # weighs each step by 1 - decay**(envs x width): at 1024 envs the statistics cover the last ~4
-    # steps and swing with the phase of the episodes in flight (docs/training.md, run 25). Closer to
-    # 1 remembers longer; 1.0 (count-based) is refused: torchrl takes the variance as
-    # E[x^2] - mean^2, which rounds below 0 for a feature that never varies (NaN observations)
+    obs_norm_decay: float = 1.0  # the observation normalization's decay (RunningNorm, a
+    # VecNormV2). 1.0: mean and variance of every observation since the start of the run. Below
+    # 1 each step weighs 1 - decay**(envs x width): torchrl's default 0.9999 (every run up to 25,
+    # the shipped policy) covers the last ~4 steps at 1024 envs and swings with the phase of the
+    # episodes in flight (docs/training.md, run 25)
     end_on_arm_contact: bool = True  # not in the paper: the object touching the robot anywhere
     # but the tray ends the episode like touching the floor (a failed throw). Without it an
     # object that falls back onto the arm and rests there counts as flying and earns the live
@@ -295,8 +295,7 @@ def validate_env_config(cfg: EnvConfig) -> None:
     _check(k.action_type in ("jerk", "acceleration", "velocity"), "task.action_type",
            f"must be jerk, acceleration or velocity, got {k.action_type!r}")
     _check(k.obs_history >= 1, "task.obs_history", f"must be >= 1, got {k.obs_history}")
-    _check(0.0 < k.obs_norm_decay < 1.0, "task.obs_norm_decay",
-           f"must be in (0, 1) (1.0 gives NaN for constant features in torchrl), got {k.obs_norm_decay}")
+    _check(0.0 < k.obs_norm_decay <= 1.0, "task.obs_norm_decay", f"must be in (0, 1], got {k.obs_norm_decay}")
     cfg.reward.validate()
 
 

@@ -7,13 +7,14 @@ from torchrl.envs import CatFrames, Compose, RewardSum, StepCounter, Transformed
 from torchrl.envs.transforms import VecNormV2
 
 from np_throw.config import EnvConfig, load_env_config
+from np_throw.envs.normalization import RunningNorm
 from np_throw.envs.throw_env import CRITIC_KEYS, ThrowEnv
 from np_throw.envs.transforms import LAST_ACTION_KEY, POLICY_STATE_KEYS, JerkIntegrator
 
 POLICY_KEYS = [*POLICY_STATE_KEYS, ("policy", "object"), ("policy", "target"), LAST_ACTION_KEY]
 CRITIC_OBS_KEYS = [("critic", k) for k in CRITIC_KEYS]
 
-__all__ = ["ThrowEnv", "JerkIntegrator", "make_env", "make_integrator", "vecnorm_of", "POLICY_KEYS", "CRITIC_OBS_KEYS"]
+__all__ = ["ThrowEnv", "JerkIntegrator", "make_env", "make_integrator", "vecnorm_of", "RunningNorm", "POLICY_KEYS", "CRITIC_OBS_KEYS"]
 
 
 def make_integrator(cfg: EnvConfig, joint_index: list[int], dt: float | None = None) -> JerkIntegrator:
@@ -32,9 +33,9 @@ def make_env(cfg: EnvConfig | str | dict | None = None, num_envs: int = 16, seed
 
     cfg: an EnvConfig, a YAML path (its ``env:`` section), a dict, or None for the paper's;
     overrides: ``key=value`` strings applied on top (e.g. ``"sim.timestep=0.001"``).
-    The observation normalization keeps running statistics over the batch (VecNormV2, its
-    decay ``task.obs_norm_decay``);
-    freeze it for evaluation with ``env.transform[...].freeze()``.
+    The observation normalization keeps running statistics over the batch (RunningNorm, a
+    VecNormV2; its decay ``task.obs_norm_decay``, 1.0: the whole run);
+    freeze it for evaluation with ``vecnorm_of(env).freeze()``.
     """
     cfg = load_env_config(cfg, overrides)
     base = ThrowEnv(cfg, num_envs=num_envs, seed=seed, device=device)
@@ -43,8 +44,8 @@ def make_env(cfg: EnvConfig | str | dict | None = None, num_envs: int = 16, seed
         hist = [*POLICY_STATE_KEYS, LAST_ACTION_KEY]
         transforms.append(CatFrames(N=cfg.task.obs_history, dim=-1, in_keys=hist, out_keys=hist))
     if normalize:
-        transforms.append(VecNormV2(in_keys=POLICY_KEYS + CRITIC_OBS_KEYS, reduce_batch_dims=True,
-                                    decay=cfg.task.obs_norm_decay))
+        transforms.append(RunningNorm(in_keys=POLICY_KEYS + CRITIC_OBS_KEYS, reduce_batch_dims=True,
+                                      decay=cfg.task.obs_norm_decay))
     transforms += [StepCounter(cfg.task.horizon), RewardSum()]
     return TransformedEnv(base, Compose(*transforms))
 
