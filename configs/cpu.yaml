@@ -9,9 +9,11 @@
 # 39.3 % at 1 kHz, levelling off like run 16; seed 2 with it (run 20): 31.3 M frames in 120 min,
 # 43.8 %, the same flick; seed 0 with the rule flicks too (run 21, 30-min screen), and counting
 # position_error only after the release did not help (run 22: 42.7 %). Expect ~44 % after two
-# hours; run 17's 70 % came without the rule. All these runs normalized observations with
-# torchrl's VecNormV2 decay 0.9999 (task.obs_norm_decay): statistics over the last ~4 steps, which
-# swing with the episodes' phase and collapsed run 25; a long-run normalization is still to do.
+# hours; run 17's 70 % came without the rule. Runs 1-25 normalized observations with torchrl's
+# VecNormV2 decay 0.9999: statistics over the last ~4 steps, which swing with the episodes' phase
+# and collapsed run 25. The default is now whole-run statistics (task.obs_norm_decay 1.0,
+# RunningNorm): seed 0 learned the same flick with them, more slowly, in a 30-minute screen
+# (run 26); their two-hour result is not measured. env.task.obs_norm_decay=0.9999 gives the old.
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
 # a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
 # while episodes grew, runs 1-2), the reward schedule (the paper's live and velocity-to-target
