@@ -14,7 +14,8 @@ from np_throw.envs.transforms import LAST_ACTION_KEY, POLICY_STATE_KEYS, JerkInt
 POLICY_KEYS = [*POLICY_STATE_KEYS, ("policy", "object"), ("policy", "target"), LAST_ACTION_KEY]
 CRITIC_OBS_KEYS = [("critic", k) for k in CRITIC_KEYS]
 
-__all__ = ["ThrowEnv", "JerkIntegrator", "make_env", "make_integrator", "vecnorm_of", "RunningNorm", "POLICY_KEYS", "CRITIC_OBS_KEYS"]
+__all__ = ["ThrowEnv", "JerkIntegrator", "RunningNorm", "make_env", "make_integrator", "vecnorm_of",
+           "POLICY_KEYS", "CRITIC_OBS_KEYS"]
 
 
 def make_integrator(cfg: EnvConfig, joint_index: list[int], dt: float | None = None) -> JerkIntegrator:
