@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 
+from tensordict import TensorDictBase
 from torchrl.envs.transforms import VecNormV2
 
 
@@ -34,7 +35,7 @@ class RunningNorm(VecNormV2):
             v = var.get(key)
             v.copy_(v.maximum(loc.get(key).pow(2)))
 
-    def _stateful_update(self, data) -> None:  # noqa: ANN001 (torchrl's signature)
+    def _stateful_update(self, data: TensorDictBase) -> None:
         super()._stateful_update(data)
         self._clamp_variance()
 
