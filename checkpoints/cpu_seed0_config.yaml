@@ -1,5 +1,6 @@
 # Resolved config of checkpoints/cpu_seed0.pt: run 17 of docs/training.md (configs/cpu.yaml, seed 0,
-# 572 iterations) continued 128 iterations with the arm settings below (run 25).
+# 572 iterations), continued to iteration 700 with the arm settings below and torchrl's VecNormV2
+# decay 0.9999 (run 25), then to iteration 1213 with whole-run normalization (run 27).
 env:
   sim:
     timestep: 0.002
@@ -142,14 +143,14 @@ env:
     success_radius: 0.25
     action_type: jerk
     obs_history: 1
-    obs_norm_decay: 0.9999
+    obs_norm_decay: 1.0
     end_on_arm_contact: false
     thrown_on_arm: false
 train:
   num_envs: 1024
   horizon: 64
   total_frames: 100000000
-  max_wall_time_s: 10200.0
+  max_wall_time_s: 14400.0
   actor_hidden:
   - 256
   - 256
