@@ -17,6 +17,7 @@ or rsl_rl's empirical normalization. A decay below 1 behaves as VecNormV2.
 
 from __future__ import annotations
 
+import warnings
 from collections import OrderedDict
 
 from tensordict import TensorDictBase
@@ -34,6 +35,13 @@ class RunningNorm(VecNormV2):
         for key in loc.keys(True, True):
             v = var.get(key)
             v.copy_(v.maximum(loc.get(key).pow(2)))
+
+    def set_container(self, container: object) -> None:
+        """Attach to the env, without torchrl's notice that batched envs are experimental: the
+        batched ThrowEnv is what this class is for, and the tests cover it."""
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Support of .* for containers with non-empty batch-size")
+            super().set_container(container)
 
     def _stateful_update(self, data: TensorDictBase) -> None:
         super()._stateful_update(data)
