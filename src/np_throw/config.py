@@ -181,9 +181,9 @@ class TaskConfig:
     obs_history: int = 1  # stacked (q, qd, qdd, last action) frames in the policy obs
     obs_norm_decay: float = 1.0  # the observation normalization's decay (RunningNorm, a
     # VecNormV2). 1.0: mean and variance of every observation since the start of the run. Below
-    # 1 each step weighs 1 - decay**(envs x width): torchrl's default 0.9999 (every run up to 25,
-    # the shipped policy) covers the last ~4 steps at 1024 envs and swings with the phase of the
-    # episodes in flight (docs/training.md, run 25)
+    # 1 each step weighs 1 - decay**(envs x width): torchrl's default 0.9999 (runs 1-25 of
+    # docs/training.md) covers the last ~4 steps at 1024 envs and swings with the phase of the
+    # episodes in flight (run 25)
     end_on_arm_contact: bool = True  # not in the paper: the object touching the robot anywhere
     # but the tray ends the episode like touching the floor (a failed throw). Without it an
     # object that falls back onto the arm and rests there counts as flying and earns the live
