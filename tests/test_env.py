@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 import torch
 from torchrl.envs.utils import check_env_specs
 
 from np_throw.config import ConfigError, EnvConfig, load_config, load_env_config
-from np_throw.envs import ThrowEnv, make_env, task
+from np_throw.envs import ThrowEnv, make_env, task, vecnorm_of
+
+CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
 @pytest.mark.parametrize("n", [1, 3, 8])
@@ -395,8 +398,6 @@ def test_observation_statistics_follow_obs_norm_decay(decay: float) -> None:
     """task.obs_norm_decay reaches the normalization: at 1.0 (the default) its mean and
     variance are those of every observation so far; torchrl's 0.9999 weighs each step by
     1 - decay**(envs x width) and forgets (at 1024 envs within a few steps)."""
-    from np_throw.envs import vecnorm_of
-
     n, steps = 512, 12  # 1 - 0.9999**(512 x 3) = 0.14 per step
     raw = make_env(num_envs=n, seed=3, normalize=False)
     normed = make_env(num_envs=n, seed=3, overrides=[f"task.obs_norm_decay={decay}"])
@@ -424,9 +425,7 @@ def test_observation_statistics_follow_obs_norm_decay(decay: float) -> None:
 def test_whole_run_normalization_of_a_constant_feature_is_finite() -> None:
     """At decay 1.0 torchrl's E[x^2] - E[x]^2 rounds below 0 for a feature that never varies (the
     easy config's single object): RunningNorm keeps it at 0, and the observations finite."""
-    from np_throw.envs import vecnorm_of
-
-    env = make_env("configs/easy.yaml", num_envs=64, seed=0)
+    env = make_env(str(CONFIGS / "easy.yaml"), num_envs=64, seed=0)
     gen = torch.Generator().manual_seed(0)
     td = env.reset()
     for _ in range(10):

@@ -20,6 +20,7 @@ from __future__ import annotations
 import warnings
 from collections import OrderedDict
 
+import torch
 from tensordict import TensorDictBase
 from torchrl.envs.transforms import VecNormV2
 
@@ -29,12 +30,11 @@ class RunningNorm(VecNormV2):
 
     def _clamp_variance(self) -> None:
         """Raise the stored second moment of each feature to at least its squared mean."""
-        loc, var = getattr(self, "_loc", None), getattr(self, "_var", None)
-        if loc is None or var is None:
+        if self._loc is None:  # not attached to an env yet
             return
-        for key in loc.keys(True, True):
-            v = var.get(key)
-            v.copy_(v.maximum(loc.get(key).pow(2)))
+        for key in self._loc.keys(True, True):
+            v = self._var.get(key)
+            torch.maximum(v, self._loc.get(key).pow(2), out=v)
 
     def set_container(self, container: object) -> None:
         """Attach to the env, without torchrl's notice that batched envs are experimental: the
