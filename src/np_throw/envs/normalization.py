@@ -20,7 +20,6 @@ from __future__ import annotations
 import warnings
 from collections import OrderedDict
 
-import torch
 from tensordict import TensorDictBase
 from torchrl.envs.transforms import VecNormV2
 
@@ -34,7 +33,7 @@ class RunningNorm(VecNormV2):
             return
         for key in self._loc.keys(True, True):
             v = self._var.get(key)
-            torch.maximum(v, self._loc.get(key).pow(2), out=v)
+            v.copy_(v.maximum(self._loc.get(key).pow(2)))
 
     def set_container(self, container: object) -> None:
         """Attach to the env, without torchrl's notice that batched envs are experimental: the
