@@ -115,6 +115,24 @@ def test_plot_writes_learning_curves(tiny_run: Path, tmp_path: Path) -> None:
     assert png.is_file() and png.read_bytes()[:4] == b"\x89PNG"
 
 
+def test_plot_reference_lines_only_when_asked(tiny_run: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    from np_throw.plot import CPU_GOAL, PAPER, draw_runs
+
+    def labels(fig) -> list[str]:
+        out = [label for ax in fig.axes for label in ax.get_legend_handles_labels()[1]]
+        plt.close(fig)
+        return out
+
+    assert not [lab for lab in labels(draw_runs([tiny_run])) if "paper" in lab or "goal" in lab]
+    fig = draw_runs([tiny_run], reference=True)
+    ys = {round(y, 6) for ax in fig.axes[:2] for line in ax.get_lines() for y in line.get_ydata()}
+    marked = labels(fig)
+    assert any("paper" in lab for lab in marked) and any("goal" in lab for lab in marked)
+    assert {PAPER["success"], CPU_GOAL["success"]} <= ys
+
+
 def test_curriculum_widens_from_the_easy_ranges(tmp_path: Path) -> None:
     from np_throw.config import load_env_config
     from np_throw.curriculum import Curriculum

@@ -2,7 +2,8 @@
 
 Reads each run's ``progress.csv`` and writes ``learning_curves.png``: success rate and mean
 return against frames and against wall time (one line per run; the deterministic evaluations
-of ``train.eval_every``, where the run has them, as dashed lines with markers).
+of ``train.eval_every``, where the run has them, as dashed lines with markers). ``--reference``
+adds the paper's result and the CPU goal of docs/training.md as reference lines.
 """
 
 from __future__ import annotations
@@ -15,6 +16,12 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+
+# The paper's headline (Sec. V: ~99 % after 1000 epochs, 2.62e8 frames, a little over an hour on
+# an RTX 4090 laptop GPU) and the 2-core goal of the training issue (95 % within 2 hours).
+PAPER = {"success": 99.0, "frames": 2.62e8, "wall_min": 60.0}
+CPU_GOAL = {"success": 95.0, "wall_min": 120.0}
 
 
 def load_progress(run_dir: Path) -> pd.DataFrame:
@@ -25,8 +32,8 @@ def load_progress(run_dir: Path) -> pd.DataFrame:
     return pd.read_csv(path)
 
 
-def plot_runs(run_dirs: list[Path], out: Path) -> Path:
-    """Write the 2 x 2 figure for ``run_dirs`` to ``out/learning_curves.png``."""
+def draw_runs(run_dirs: list[Path], reference: bool = False) -> Figure:
+    """The 2 x 2 figure for ``run_dirs``; with ``reference``, the paper's result and the CPU goal."""
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharey="row")
     for run in run_dirs:
         df = load_progress(run)
@@ -40,6 +47,15 @@ def plot_runs(run_dirs: list[Path], out: Path) -> Path:
                                   color=line.get_color(), label=f"{label}: deterministic eval")
             axes[1, col].plot(xs, df["mean_return"], label=label)
             axes[1, col].set_xlabel(xlabel)
+    if reference:
+        axes[0, 0].axhline(PAPER["success"], color="k", ls=":", lw=1,
+                           label=f"paper: {PAPER['success']:.0f} % after {PAPER['frames']:.2e} frames (GPU)")
+        axes[0, 1].axhline(PAPER["success"], color="k", ls=":", lw=1)
+        axes[0, 1].plot([PAPER["wall_min"]], [PAPER["success"]], "k*", ms=9,
+                        label=f"paper: {PAPER['success']:.0f} % in ~{PAPER['wall_min']:.0f} min (RTX 4090)")
+        axes[0, 1].plot([CPU_GOAL["wall_min"]], [CPU_GOAL["success"]], "rX", ms=8,
+                        label=f"goal here: {CPU_GOAL['success']:.0f} % in {CPU_GOAL['wall_min']:.0f} min (2 CPU cores)")
+        axes[0, 1].legend(loc="lower right")
     axes[0, 0].set_ylabel("success rate (%)")
     axes[1, 0].set_ylabel("mean episode return")
     for ax in axes.flat:
@@ -47,6 +63,12 @@ def plot_runs(run_dirs: list[Path], out: Path) -> Path:
     axes[0, 0].legend()
     fig.suptitle("np_throw training")
     fig.tight_layout()
+    return fig
+
+
+def plot_runs(run_dirs: list[Path], out: Path, reference: bool = False) -> Path:
+    """Write ``draw_runs``' figure to ``out/learning_curves.png``."""
+    fig = draw_runs(run_dirs, reference)
     out.mkdir(parents=True, exist_ok=True)
     path = out / "learning_curves.png"
     fig.savefig(path, dpi=110)
@@ -59,9 +81,11 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", type=Path, nargs="+")
     p.add_argument("--out", type=Path, default=None, help="default: the first run dir")
+    p.add_argument("--reference", action="store_true",
+                   help="draw the paper's ~99 %% (2.62e8 frames, ~1 h on a GPU) and the 95 %%-in-2-h CPU goal")
     args = p.parse_args(argv)
     try:
-        path = plot_runs(args.runs, args.out or args.runs[0])
+        path = plot_runs(args.runs, args.out or args.runs[0], args.reference)
     except FileNotFoundError as err:
         raise SystemExit(f"error: {err}") from err
     print(f"wrote {path}")
