@@ -104,7 +104,8 @@ class Trainer:
             "vecnorm": None if vn is None else vn.state_dict(), "iteration": self.iteration, "frames": self.frames,
             "wall": self.wall, "lr": self.lr, "best_success": self.best_success, "config": to_dict(self.cfg),
             "curriculum_level": self.level,
-            "rng": {"torch": torch.get_rng_state(), "env": self.env.base_env.generator.get_state()},
+            "rng": {"torch": torch.get_rng_state(), "env": self.env.base_env.generator.get_state(),
+                    "cuda": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None},
         }
 
     def save(self, name: str) -> Path:
@@ -133,6 +134,9 @@ class Trainer:
         if "rng" in ck:  # continue the random streams rather than restart them from train.seed
             torch.set_rng_state(ck["rng"]["torch"])
             self.env.base_env.generator.set_state(ck["rng"]["env"])
+            cuda = ck["rng"].get("cuda")  # per GPU; restored only on the same number of GPUs
+            if cuda is not None and self.device.type == "cuda" and len(cuda) == torch.cuda.device_count():
+                torch.cuda.set_rng_state_all(cuda)
         if self.curriculum is not None:
             self.curriculum.level = float(ck.get("curriculum_level", 0.0))
             self.curriculum.apply()

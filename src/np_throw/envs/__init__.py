@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 from torchrl.envs import CatFrames, Compose, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.transforms import VecNormV2
@@ -27,7 +29,7 @@ def make_integrator(cfg: EnvConfig, joint_index: list[int], dt: float | None = N
                           qdd_limit=r.qdd_limit, joint_index=joint_index, action_type=cfg.task.action_type)
 
 
-def make_env(cfg: EnvConfig | str | dict | None = None, num_envs: int = 16, seed: int | None = 0,
+def make_env(cfg: EnvConfig | str | Path | dict | None = None, num_envs: int = 16, seed: int | None = 0,
              device: str | torch.device | None = None, normalize: bool = True,
              overrides: list[str] | None = None) -> TransformedEnv:
     """``TransformedEnv(ThrowEnv, Compose(JerkIntegrator, [CatFrames], VecNorm, StepCounter, RewardSum))``.
