@@ -172,6 +172,30 @@ def test_reward_scale_scales_what_ppo_sees_not_the_logged_return(tmp_path: Path)
     assert torch.allclose(reward, scale * step_return, rtol=1e-4, atol=1e-6)
 
 
+@pytest.mark.parametrize("matmul_dtype", ["float32", "bfloat16"])
+def test_rescored_actions_give_a_zero_kl_before_the_update(tmp_path: Path, matmul_dtype: str) -> None:
+    # an actor whose mean sits deep in the tanh's saturation: the collector scores the exact
+    # pre-tanh samples, the loss the ones rebuilt from the rounded actions; rescoring makes the
+    # two agree, so that the adaptive lr sees only the update's own KL
+    from torchrl.collectors import Collector
+
+    from np_throw.config import load_config
+    from np_throw.train import Trainer
+
+    trainer = Trainer(load_config(ROOT / "configs" / "tiny.yaml", [f"train.matmul_dtype={matmul_dtype}"]), tmp_path)
+    with torch.no_grad():
+        trainer.actor.module[0].module.body.mlp[-1].bias.fill_(9.0)
+        collector = Collector(trainer.env, trainer.actor, frames_per_batch=64, total_frames=64)
+        td = next(iter(collector)).reshape(8, -1)
+        collector.shutdown()
+        assert (td["action"].abs() > 0.9999).float().mean() > 0.5
+        before = float(trainer.loss(td.reshape(-1))["kl_approx"])
+        trainer.rescore(td)
+        after = float(trainer.loss(td.reshape(-1))["kl_approx"])
+    assert before > 0.1
+    assert after == pytest.approx(0.0, abs=1e-6)
+
+
 def test_reward_schedule_changes_the_weights_at_the_stated_frames(tmp_path: Path) -> None:
     from np_throw.config import load_config
     from np_throw.train import Trainer

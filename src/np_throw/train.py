@@ -161,11 +161,22 @@ class Trainer:
 
     # ------------------------------------------------------------ one iteration
 
+    def rescore(self, batch: TensorDictBase) -> None:
+        """Overwrite the collected log-probabilities with the loss's own scoring of the stored
+        actions, so that the PPO ratio is 1 and the KL 0 at the collecting parameters."""
+        key, mb = self.loss.tensor_keys.sample_log_prob, self.cfg.train.minibatch_size
+        flat = batch.reshape(-1)
+        chunks = [flat[i:i + mb].clone() for i in range(0, flat.shape[0], mb)]  # minibatch shapes, as the loss
+        scored = torch.cat([self.actor.get_dist(c).log_prob(c["action"]) for c in chunks])
+        batch.set_(key, scored.reshape(batch.shape).to(batch.get(key).dtype))
+
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         """GAE + epochs of minibatch PPO on one collected batch [N, T]; adapts the lr."""
         t = self.cfg.train
         batch = batch.to(self.device)
         with torch.no_grad():
+            if t.rescore_actions:
+                self.rescore(batch)
             self.gae(batch)
         flat = batch.reshape(-1)
         n = flat.shape[0]
