@@ -51,16 +51,18 @@ def draw_runs(run_dirs: list[Path], reference: bool = False) -> Figure:
         axes[0, 0].axhline(PAPER["success"], color="k", ls=":", lw=1,
                            label=f"paper: {PAPER['success']:.0f} % after {PAPER['frames']:.2e} frames (GPU)")
         axes[0, 1].axhline(PAPER["success"], color="k", ls=":", lw=1)
-        axes[0, 1].plot([PAPER["wall_min"]], [PAPER["success"]], "k*", ms=9,
-                        label=f"paper: {PAPER['success']:.0f} % in ~{PAPER['wall_min']:.0f} min (RTX 4090)")
-        axes[0, 1].plot([CPU_GOAL["wall_min"]], [CPU_GOAL["success"]], "rX", ms=8,
-                        label=f"goal here: {CPU_GOAL['success']:.0f} % in {CPU_GOAL['wall_min']:.0f} min (2 CPU cores)")
-        axes[0, 1].legend(loc="lower right")
+        marks = [axes[0, 1].plot([PAPER["wall_min"]], [PAPER["success"]], "k*", ms=9,
+                                 label=f"paper: {PAPER['success']:.0f} % in ~{PAPER['wall_min']:.0f} min "
+                                       "(RTX 4090)")[0],
+                 axes[0, 1].plot([CPU_GOAL["wall_min"]], [CPU_GOAL["success"]], "rX", ms=8,
+                                 label=f"goal here: {CPU_GOAL['success']:.0f} % in {CPU_GOAL['wall_min']:.0f} min "
+                                       "(2 CPU cores)")[0]]
+        axes[0, 1].legend(handles=marks, loc="lower right", fontsize=8)  # the runs are named on the left
     axes[0, 0].set_ylabel("success rate (%)")
     axes[1, 0].set_ylabel("mean episode return")
     for ax in axes.flat:
         ax.grid(alpha=0.3)
-    axes[0, 0].legend()
+    axes[0, 0].legend(fontsize=8)
     fig.suptitle("np_throw training")
     fig.tight_layout()
     return fig
