@@ -166,7 +166,8 @@ class Trainer:
         actions, so that the PPO ratio is 1 and the KL 0 at the collecting parameters."""
         key, mb = self.loss.tensor_keys.sample_log_prob, self.cfg.train.minibatch_size
         flat = batch.reshape(-1)
-        chunks = [flat[i:i + mb].clone() for i in range(0, flat.shape[0], mb)]  # minibatch shapes, as the loss
+        keys = [*self.actor.in_keys, "action"]  # a shallow selection: get_dist's loc/scale stay out of batch
+        chunks = [flat[i:i + mb].select(*keys) for i in range(0, flat.shape[0], mb)]  # minibatch shapes, as the loss
         scored = torch.cat([self.actor.get_dist(c).log_prob(c["action"]) for c in chunks])
         batch.set_(key, scored.reshape(batch.shape).to(batch.get(key).dtype))
 
