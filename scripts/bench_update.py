@@ -23,7 +23,6 @@ import time
 from pathlib import Path
 
 import torch
-from torchrl.collectors import Collector
 
 from np_throw.config import load_config
 from np_throw.train import Trainer
@@ -60,7 +59,7 @@ def main() -> None:
         trainers["bfloat16"].critic.load_state_dict(ref.critic.state_dict())
         t = ref.cfg.train
         fpb = t.num_envs * t.horizon
-        collector = Collector(ref.env, ref.actor, frames_per_batch=fpb, total_frames=fpb)
+        collector = ref.collector(fpb)
         batch = next(iter(collector)).reshape(t.num_envs, -1)
         collector.shutdown()
 

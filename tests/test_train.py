@@ -177,16 +177,15 @@ def test_rescored_actions_give_a_zero_kl_before_the_update(tmp_path: Path, matmu
     # an actor whose mean sits deep in the tanh's saturation: the collector scores the exact
     # pre-tanh samples, the loss the ones rebuilt from the rounded actions; rescoring makes the
     # two agree, so that the adaptive lr sees only the update's own KL
-    from torchrl.collectors import Collector
-
     from np_throw.config import load_config
     from np_throw.train import Trainer
 
     trainer = Trainer(load_config(ROOT / "configs" / "tiny.yaml", [f"train.matmul_dtype={matmul_dtype}"]), tmp_path)
     with torch.no_grad():
         trainer.actor.module[0].module.body.mlp[-1].bias.fill_(9.0)
-        collector = Collector(trainer.env, trainer.actor, frames_per_batch=64, total_frames=64)
-        td = next(iter(collector)).reshape(8, -1)
+        t = trainer.cfg.train
+        collector = trainer.collector(t.num_envs * t.horizon)
+        td = next(iter(collector)).reshape(t.num_envs, -1)
         collector.shutdown()
         assert (td["action"].abs() > 0.9999).float().mean() > 0.5
         before = float(trainer.loss(td.reshape(-1))["kl_approx"])

@@ -251,10 +251,21 @@ class Trainer:
 
     # ------------------------------------------------------------ loop
 
+    def collector(self, total_frames: int) -> Collector:
+        """A TorchRL Collector of ``num_envs x horizon`` frames per batch over this trainer's env and actor.
+
+        The env stays on the CPU (MuJoCo) and the actor runs on ``train.device``. The MLP policy needs
+        no env transforms, so the collector is told not to append any (torchrl >= 0.16 would add an
+        ``InitTracker`` otherwise).
+        """
+        t = self.cfg.train
+        return Collector(self.env, self.actor, frames_per_batch=t.num_envs * t.horizon, total_frames=total_frames,
+                         device="cpu", storing_device="cpu", policy_device=self.device,
+                         auto_register_policy_transforms=False)
+
     def run(self) -> None:
         """Train until ``train.total_frames``; checkpoint every ``train.checkpoint_every``."""
         t = self.cfg.train
-        fpb = t.num_envs * t.horizon
         remaining = t.total_frames - self.frames
         if remaining <= 0:
             print(f"already trained {self.frames} frames")
@@ -262,8 +273,7 @@ class Trainer:
         if t.max_wall_time_s is not None and self.wall >= t.max_wall_time_s:
             print(f"already trained {self.wall:.0f} s (train.max_wall_time_s {t.max_wall_time_s:.0f})")
             return
-        collector = Collector(self.env, self.actor, frames_per_batch=fpb, total_frames=remaining,
-                              device="cpu", storing_device="cpu", policy_device=self.device)
+        collector = self.collector(remaining)
         bar = tqdm(total=t.total_frames, initial=self.frames, unit="frames", dynamic_ncols=True,
                    disable=not sys.stderr.isatty() and os.environ.get("NP_THROW_PROGRESS") != "1")
         t_start = time.perf_counter() - self.wall
