@@ -461,10 +461,11 @@ class TrainConfig:
     lr: float = 1e-3  # Adam learning rate (start)
     lr_schedule: str = "adaptive"  # adaptive (KL-driven, as rl-games) | fixed
     kl_target: float = 0.008  # adaptive schedule: lr / 1.5 above 2x, x 1.5 below 0.5x
-    rescore_actions: bool = True  # score the collected actions as the loss does before updating:
-    # the collector's TanhNormal scores the exact pre-tanh sample, the loss the one rebuilt from the
-    # rounded action, and once tanh saturates these differ (a KL of ~0.01 with no update, which
-    # drove the adaptive lr to 1e-5 in run 28). false: as runs 1-28 trained
+    rescore_actions: bool = False  # score the collected actions as the loss does before updating.
+    # The collector's TanhNormal scores the exact pre-tanh sample, the loss the one rebuilt from the
+    # rounded action; once tanh saturates these differ (a KL of ~0.01 with no update). Rescoring
+    # makes them agree, but the rebuilt samples lie far in the tail, where a tiny step moves their
+    # log-probability by nats: it trained worse from scratch (run 30, docs/training.md)
     lr_min: float = 1e-6
     lr_max: float = 1e-2
     epochs: int = 5  # passes over each batch
