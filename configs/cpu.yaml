@@ -15,10 +15,10 @@
 # and collapsed run 25. The default is now whole-run statistics (task.obs_norm_decay 1.0,
 # RunningNorm): seed 0 learned the same flick with them, more slowly, in a 30-minute screen
 # (run 26), and seed 2 ended its two hours where run 20 did (run 28: 43.8 %).
-# env.task.obs_norm_decay=0.9999 gives the old. Runs 1-28 also trained with log-probabilities
-# that disagreed with the loss's at saturated actions (a KL floor of ~0.01 that pushed the
-# adaptive lr down); train.rescore_actions (default on) fixes it, its two-hour result from
-# scratch is not measured (run 29: run 28 continued with it).
+# env.task.obs_norm_decay=0.9999 gives the old. The collector's log-probabilities disagree with
+# the loss's at saturated actions (a KL floor of ~0.01 that pushes the adaptive lr down);
+# train.rescore_actions=true makes them agree but trained worse from scratch (run 30, seed 2:
+# 35.9 %, the rescored saturated samples spiking the KL), so it stays off.
 # Differences from paper.yaml: 500 Hz physics (half the cost of 1 kHz; evaluate at 1 kHz),
 # a one-time basket bonus (reward.crossing, not in the paper: without it success collapsed
 # while episodes grew, runs 1-2), the reward schedule (the paper's live and velocity-to-target

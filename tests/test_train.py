@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -193,6 +194,18 @@ def test_rescored_actions_give_a_zero_kl_before_the_update(tmp_path: Path, matmu
         after = float(trainer.loss(td.reshape(-1))["kl_approx"])
     assert before > 0.1
     assert after == pytest.approx(0.0, abs=1e-6)
+
+
+def test_kl_sources_reports_a_zero_kl_for_rescored_actions(tiny_run: Path) -> None:
+    # scripts/kl_sources.py: the rescored KL before any update is 0, and every sample of the
+    # batch is counted as saturated or not
+    res = run_script("kl_sources.py", str(tiny_run), str(tiny_run / "latest.pt"), "--saturated", "0.5")
+    assert res.returncode == 0, res.stderr[-3000:]
+    before = re.search(r"before any update: KL (\S+) \(collector's log-probs\), (\S+) \(rescored\)", res.stdout)
+    assert before is not None, res.stdout
+    assert float(before.group(2)) == pytest.approx(0.0, abs=1e-4)
+    counts = [int(n) for n in re.findall(r"\| > 1 for \d+ of (\d+)", res.stdout)]
+    assert len(counts) == 2 and sum(counts) == 8 * 16  # tiny.yaml: 8 envs x 16 steps
 
 
 def test_reward_schedule_changes_the_weights_at_the_stated_frames(tmp_path: Path) -> None:

@@ -161,15 +161,19 @@ class Trainer:
 
     # ------------------------------------------------------------ one iteration
 
+    def score(self, batch: TensorDictBase) -> torch.Tensor:
+        """The actor's log-probabilities of the batch's stored actions, as the loss computes them
+        (in minibatch-size chunks, the shapes the loss sees), shaped like the batch."""
+        mb, flat = self.cfg.train.minibatch_size, batch.reshape(-1)
+        keys = [*self.actor.in_keys, "action"]  # a shallow selection: get_dist's loc/scale stay out of batch
+        chunks = [flat[i:i + mb].select(*keys) for i in range(0, flat.shape[0], mb)]
+        return torch.cat([self.actor.get_dist(c).log_prob(c["action"]) for c in chunks]).reshape(batch.shape)
+
     def rescore(self, batch: TensorDictBase) -> None:
         """Overwrite the collected log-probabilities with the loss's own scoring of the stored
         actions, so that the PPO ratio is 1 and the KL 0 at the collecting parameters."""
-        key, mb = self.loss.tensor_keys.sample_log_prob, self.cfg.train.minibatch_size
-        flat = batch.reshape(-1)
-        keys = [*self.actor.in_keys, "action"]  # a shallow selection: get_dist's loc/scale stay out of batch
-        chunks = [flat[i:i + mb].select(*keys) for i in range(0, flat.shape[0], mb)]  # minibatch shapes, as the loss
-        scored = torch.cat([self.actor.get_dist(c).log_prob(c["action"]) for c in chunks])
-        batch.set_(key, scored.reshape(batch.shape).to(batch.get(key).dtype))
+        key = self.loss.tensor_keys.sample_log_prob
+        batch.set_(key, self.score(batch).to(batch.get(key).dtype))
 
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         """GAE + epochs of minibatch PPO on one collected batch [N, T]; adapts the lr."""
