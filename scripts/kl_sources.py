@@ -62,7 +62,14 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{args.checkpoint.parent.name}/{args.checkpoint.name}: lr {trainer.lr:.2e}, {share:.1f} % of actions"
               f" saturated (|a| > {args.saturated})")
         print(f"before any update: KL {kl_collected:.4f} (collector's log-probs), {kl_rescored:.4f} (rescored);"
-              + (f" collector minus rescored on saturated actions: {float(gap.mean()):.1f} nats" if len(gap) else ""))
+              + (f" collector minus rescored on saturated actions: {float(gap.mean()):.3g} nats" if len(gap) else ""))
+        with torch.no_grad():  # how far past the saturation the pre-tanh means sit
+            flat = batch.reshape(-1)
+            loc = trainer.actor.get_dist(flat.select(*trainer.actor.in_keys)).loc.abs()
+        comp = flat["action"].abs() > args.saturated
+        if comp.any():
+            print(f"pre-tanh mean |loc| of the saturated components: median {float(loc[comp].median()):.2f},"
+                  f" 99th percentile {float(loc[comp].float().quantile(0.99)):.2f}, max {float(loc[comp].max()):.2f}")
         old = rescored if t.rescore_actions else collected
         losses = trainer.update(batch)
         with torch.no_grad():
