@@ -1,9 +1,6 @@
-# Resolved config of checkpoints/cpu_seed0.pt: run 17 of docs/training.md (configs/cpu.yaml, seed 0,
-# 572 iterations), continued to iteration 700 with the arm settings below and torchrl's VecNormV2
-# decay 0.9999 (run 25), then to iteration 1213 with whole-run normalization (run 27).
 env:
   sim:
-    timestep: 0.002
+    timestep: 0.001
     policy_rate: 20.0
     integrator: implicitfast
     nthread: 0
@@ -144,13 +141,13 @@ env:
     action_type: jerk
     obs_history: 1
     obs_norm_decay: 1.0
-    end_on_arm_contact: false
+    end_on_arm_contact: true
     thrown_on_arm: false
 train:
   num_envs: 1024
   horizon: 64
   total_frames: 100000000
-  max_wall_time_s: 14400.0
+  max_wall_time_s: 17141.0
   actor_hidden:
   - 256
   - 256
@@ -163,6 +160,7 @@ train:
   lr: 0.001
   lr_schedule: adaptive
   kl_target: 0.008
+  rescore_actions: false
   lr_min: 1.0e-06
   lr_max: 0.01
   epochs: 5

@@ -4,7 +4,7 @@
 # velocity-to-target counted only after the release; the networks' inner layers in bfloat16
 # (train.matmul_dtype). Run 17 (seed 0, before eval_every and the arm-contact rule,
 # env.task.end_on_arm_contact): 37.5 M frames in 120 min, 70.4 % on 4096 configs at 1 kHz, 68.9 %
-# under the rule (trained two more hours, runs 25 and 27, it is the shipped policy: 90.7 %); the
+# under the rule (trained longer, runs 25, 27 and 31, it is the shipped policy: 93.3 %); the
 # same recipe in float32 (run 16) gave 40.2 %. Seed 1
 # without the rule learned to drop the object onto the arm (run 18); with it (run 19): 22.5 M frames in 80 min,
 # 39.3 % at 1 kHz, levelling off like run 16; seed 2 with it (run 20): 31.3 M frames in 120 min,
