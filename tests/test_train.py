@@ -205,7 +205,8 @@ def test_kl_sources_reports_a_zero_kl_for_rescored_actions(tiny_run: Path) -> No
     assert before is not None, res.stdout
     assert float(before.group(2)) == pytest.approx(0.0, abs=1e-4)
     counts = [int(n) for n in re.findall(r"\| > 1 for \d+ of (\d+)", res.stdout)]
-    assert len(counts) == 2 and sum(counts) == 8 * 16  # tiny.yaml: 8 envs x 16 steps
+    t = yaml.safe_load((tiny_run / "config.yaml").read_text())["train"]
+    assert len(counts) == 2 and sum(counts) == t["num_envs"] * t["horizon"]
 
 
 def test_reward_schedule_changes_the_weights_at_the_stated_frames(tmp_path: Path) -> None:

@@ -464,8 +464,8 @@ class TrainConfig:
     rescore_actions: bool = False  # score the collected actions as the loss does before updating.
     # The collector's TanhNormal scores the exact pre-tanh sample, the loss the one rebuilt from the
     # rounded action; once tanh saturates these differ (a KL of ~0.01 with no update). Rescoring
-    # makes them agree, but the rebuilt samples lie far in the tail, where a tiny step moves their
-    # log-probability by nats: it trained worse from scratch (run 30, docs/training.md)
+    # makes them agree, but then the saturated samples with negative advantages push the pre-tanh
+    # means further out in every update: it trained worse from scratch (run 30, docs/training.md)
     lr_min: float = 1e-6
     lr_max: float = 1e-2
     epochs: int = 5  # passes over each batch
