@@ -22,9 +22,8 @@ import tempfile
 from pathlib import Path
 
 import torch
-import yaml
 
-from np_throw.config import Config, apply_overrides, from_dict
+from np_throw.config import load_config
 from np_throw.train import Trainer
 
 
@@ -37,8 +36,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("overrides", nargs="*", help="section.key=value on top of the run's config")
     args = p.parse_args(argv)
-    data = apply_overrides(yaml.safe_load((args.run_dir / "config.yaml").read_text()), args.overrides)
-    cfg = from_dict(Config, data).validate()
+    cfg = load_config(args.run_dir / "config.yaml", args.overrides)
     cfg.train.eval_every = 0
     cfg.train.seed = args.seed
     with tempfile.TemporaryDirectory() as tmp:
@@ -49,7 +47,9 @@ def main(argv: list[str] | None = None) -> None:
         batch = next(iter(collector)).reshape(t.num_envs, -1)
         collector.shutdown()
         key = trainer.loss.tensor_keys.sample_log_prob
-        sat = (batch.reshape(-1)["action"].abs() > args.saturated).any(-1)
+        flat = batch.reshape(-1)
+        comp = flat["action"].abs() > args.saturated  # per action component
+        sat = comp.any(-1)  # per sample
         with torch.no_grad():
             collected = batch.get(key).reshape(-1).clone()
             kl_collected = float(trainer.loss(batch.reshape(-1))["kl_approx"])
@@ -64,9 +64,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"before any update: KL {kl_collected:.4f} (collector's log-probs), {kl_rescored:.4f} (rescored);"
               + (f" collector minus rescored on saturated actions: {float(gap.mean()):.3g} nats" if len(gap) else ""))
         with torch.no_grad():  # how far past the saturation the pre-tanh means sit
-            flat = batch.reshape(-1)
             loc = trainer.actor.get_dist(flat.select(*trainer.actor.in_keys)).loc.abs()
-        comp = flat["action"].abs() > args.saturated
         if comp.any():
             print(f"pre-tanh mean |loc| of the saturated components: median {float(loc[comp].median()):.2f},"
                   f" 99th percentile {float(loc[comp].float().quantile(0.99)):.2f}, max {float(loc[comp].max()):.2f}")

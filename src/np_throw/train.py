@@ -31,7 +31,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
-from np_throw.config import Config, apply_overrides, from_dict, load_config, staged_reward, to_dict
+from np_throw.config import Config, load_config, staged_reward, to_dict
 from np_throw.curriculum import Curriculum
 from np_throw.envs import make_env, vecnorm_of
 from np_throw.evaluate import FixedConfigsEval
@@ -338,8 +338,7 @@ def prepare_run_dir(run_dir: Path, cfg: Config, resume: bool, overrides: list[st
     if resume:
         if not (run_dir / "latest.pt").is_file():
             raise SystemExit(f"--resume: no checkpoint {run_dir / 'latest.pt'}")
-        saved = apply_overrides(yaml.safe_load(cfg_path.read_text()), list(overrides or []))
-        cfg = from_dict(Config, saved).validate()
+        cfg = load_config(cfg_path, overrides)
         cfg_path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
     else:
         if (run_dir / "progress.csv").exists():
