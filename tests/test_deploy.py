@@ -7,11 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from np_throw.config import DeployConfig
 from np_throw.deploy import DeployError, SimulatedRobot, UrRtdeRobot, VirtualClock, stream
 from np_throw.deploy.__main__ import main
-from np_throw.robot_log import ROBOT_LOG_COLUMNS, read_robot_log
-from np_throw.trajectory import Trajectory, write_trajectory
+from np_throw.deploy.config import DeployConfig
+from np_throw.ur5e import ROBOT_LOG_COLUMNS, Trajectory, read_robot_log, write_trajectory
 
 RATE = 500.0
 Q0 = np.array([0.0, -0.8, 1.6, 2.3, -math.pi / 2, math.pi])

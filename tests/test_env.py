@@ -2,15 +2,28 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
 import pytest
 import torch
+import yaml
 from torchrl.envs.utils import check_env_specs
 
-from np_throw.config import ConfigError, EnvConfig, load_config, load_env_config
+from np_throw.config import ConfigError, config_file, to_dict
+from np_throw.deploy.config import DeployConfig
 from np_throw.envs import ThrowEnv, make_env, task, vecnorm_of
+from np_throw.envs.config import (
+    PENALTY_TERMS,
+    REWARD_SETTINGS,
+    REWARD_TERMS,
+    EnvConfig,
+    RewardConfig,
+    load_env_config,
+)
+from np_throw.planning.config import PlanConfig
+from np_throw.train_config import Config, TrainConfig, load_config
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
@@ -26,7 +39,7 @@ def test_specs_transformed_env(n: int) -> None:
 
 
 def test_specs_with_history_and_two_joints() -> None:
-    env = make_env(num_envs=2, overrides=["task.obs_history=3", "robot.active_joints=[shoulder_lift, elbow]"])
+    env = make_env(num_envs=2, overrides=["env.task.obs_history=3", "env.robot.active_joints=[shoulder_lift, elbow]"])
     check_env_specs(env, seed=0)
     assert env.action_spec.shape == (2, 2)
     assert env.observation_spec["policy", "q"].shape == (2, 6)
@@ -98,7 +111,7 @@ def test_reset_distribution_table_one() -> None:
 
 
 def test_observed_object_is_an_estimate() -> None:
-    env = ThrowEnv(num_envs=64, cfg=load_env_config(None, ["object.estimate_noise.mu_k=0.1"]))
+    env = ThrowEnv(num_envs=64, cfg=load_env_config(None, ["env.object.estimate_noise.mu_k=0.1"]))
     td = env.reset()
     true, seen = td["critic", "object_true"], td["policy", "object"]
     diff = seen - true
@@ -125,13 +138,24 @@ def test_thrown_flag_and_release() -> None:
     assert td["outcome", "release_time"].min() > 0.15
 
 
+def record(n: int = 2, **given: torch.Tensor) -> task.StepRecord:
+    """A StepRecord of n envs: nothing happened (at rest, on the tray at the origin) but what is given."""
+    zeros, no = torch.zeros(n, 2), torch.zeros(n, dtype=torch.bool)
+    base = {"live": ~no, "thrown": no, "released": no, "p_obj": zeros, "v_obj": zeros, "p_target": torch.ones(n, 2),
+            "qd": torch.zeros(n, 3), "qdd": torch.zeros(n, 3), "jerk": torch.zeros(n, 3), "entered": no,
+            "crossed_now": no, "cross_err": torch.zeros(n)}
+    return task.StepRecord(**{**base, **given})
+
+
 def test_reward_terms_match_definitions() -> None:
     p = torch.tensor([[1.0, 1.0], [2.0, 0.5]])
     tgt = torch.tensor([[1.0, 1.1], [3.0, 0.5]])
     v = torch.tensor([[0.0, 2.0], [-1.0, 0.0]])
     qd = torch.tensor([[3.0, 4.0, 0.0], [1.0, 0.0, 0.0]])
-    terms = task.reward_terms(live=torch.tensor([True, False]), thrown=torch.tensor([True, True]), p_obj=p,
-                              v_obj=v, p_target=tgt, qd=qd, qdd=2 * qd, j=10 * qd, radius=0.25, kernel_a=4.0)
+    rec = record(live=torch.tensor([True, False]), thrown=torch.tensor([True, True]), p_obj=p, v_obj=v,
+                 p_target=tgt, qd=qd, qdd=2 * qd, jerk=10 * qd)
+    terms = task.reward_terms(rec, EnvConfig().reward, radius=0.25)
+    assert set(terms) == set(REWARD_TERMS) == set(task.reward_terms(record(), EnvConfig().reward, 0.25))
     torch.testing.assert_close(terms["live_thrown"], torch.tensor([1.0, 0.0]))
     torch.testing.assert_close(terms["position_error"], torch.tensor([0.1, 1.0]))
     torch.testing.assert_close(terms["velocity_to_target"], torch.tensor([1.0, -1.0]))
@@ -195,7 +219,7 @@ def test_ground_contact_terminates() -> None:
 
 
 def test_time_limit_truncates() -> None:
-    env = make_env(num_envs=2, normalize=False, overrides=["task.horizon=5"])
+    env = make_env(num_envs=2, normalize=False, overrides=["env.task.horizon=5"])
     td = env.reset()
     truncated = []
     for _ in range(5):
@@ -213,18 +237,18 @@ def test_time_limit_truncates() -> None:
 @pytest.mark.parametrize(
     ("override", "field"),
     [
-        ("object.mass=[-0.1, 1.0]", "object.mass"),
-        ("object.width=[0.0, 0.1]", "object.width"),
-        ("object.height=[0.05, 0.01]", "object.height"),
-        ("object.width=[0.05, 0.3]", "object.width"),
-        ("object.mu_s=[0.2, 3.0]", "object.mu_s"),
-        ("object.mu_k=[-1, 0.5]", "object.mu_k"),
-        ("target.r=[1.5, 30.0]", "target.r"),
-        ("target.z=[-1.0, 1.0]", "target.z"),
-        ("sim.timestep=0.0007", "sim.timestep"),
-        ("sim.policy_rate=100", "sim.policy_rate"),
-        ("task.action_type=torque", "task.action_type"),
-        ("robot.active_joints=[elbow, base]", "robot.active_joints"),
+        ("env.object.mass=[-0.1, 1.0]", "object.mass"),
+        ("env.object.width=[0.0, 0.1]", "object.width"),
+        ("env.object.height=[0.05, 0.01]", "object.height"),
+        ("env.object.width=[0.05, 0.3]", "object.width"),
+        ("env.object.mu_s=[0.2, 3.0]", "object.mu_s"),
+        ("env.object.mu_k=[-1, 0.5]", "object.mu_k"),
+        ("env.target.r=[1.5, 30.0]", "target.r"),
+        ("env.target.z=[-1.0, 1.0]", "target.z"),
+        ("env.sim.timestep=0.0007", "sim.timestep"),
+        ("env.sim.policy_rate=100", "sim.policy_rate"),
+        ("env.task.action_type=torque", "task.action_type"),
+        ("env.robot.active_joints=[elbow, base]", "robot.active_joints"),
     ],
 )
 def test_bad_config_names_field(override: str, field: str) -> None:
@@ -234,7 +258,7 @@ def test_bad_config_names_field(override: str, field: str) -> None:
 
 def test_unknown_config_key() -> None:
     with pytest.raises(ConfigError, match="unknown keys"):
-        load_env_config(None, ["object.colour=red"])
+        load_env_config(None, ["env.object.colour=red"])
 
 
 def test_bad_staged_object_names_field() -> None:
@@ -276,7 +300,7 @@ def test_blow_up_is_contained() -> None:
 
 
 def test_cylinder_objects_rest_on_the_tray() -> None:
-    env = make_env(num_envs=3, normalize=False, overrides=["object.shape=cylinder"])
+    env = make_env(num_envs=3, normalize=False, overrides=["env.object.shape=cylinder"])
     td = env.reset()
     for _ in range(3):
         td["action"] = torch.zeros(3, 3)
@@ -288,7 +312,7 @@ def test_cylinder_objects_rest_on_the_tray() -> None:
 
 @pytest.mark.parametrize("rate", [10, 40])
 def test_policy_rate_sets_substeps(rate: int) -> None:
-    env = make_env(num_envs=2, overrides=[f"sim.policy_rate={rate}"])
+    env = make_env(num_envs=2, overrides=[f"env.sim.policy_rate={rate}"])
     assert env.base_env.n_sub == round(1000 / rate)
     check_env_specs(env, seed=0)
 
@@ -300,9 +324,69 @@ def test_config_from_yaml_path(tmp_path) -> None:
     torch.testing.assert_close(td["policy", "target"], torch.tensor([[2.0, 0.5], [2.0, 0.5]]))
 
 
-def test_paper_yaml_equals_config_defaults() -> None:
-    """configs/paper.yaml and the dataclass defaults tell the same story."""
+def test_paper_yaml_is_the_defaults_and_every_config_holds_only_changes() -> None:
+    """The dataclass defaults are the paper's settings: configs/paper.yaml adds nothing to them, and
+    no shipped config restates a default (each default is written once)."""
+    assert load_config(CONFIGS / "paper.yaml") == load_config(None) == Config()
     assert load_env_config(None) == EnvConfig()
+    defaults = {"env": to_dict(EnvConfig()), "train": to_dict(TrainConfig()), "plan": to_dict(PlanConfig()),
+                "deploy": to_dict(DeployConfig())}
+
+    def restated(data: dict, ref: dict, path: str) -> list[str]:
+        out = []
+        for k, v in data.items():
+            if isinstance(v, dict) and isinstance(ref.get(k), dict):
+                out += restated(v, ref[k], f"{path}{k}.")
+            elif ref.get(k, object()) == v:
+                out.append(f"{path}{k}")
+        return out
+
+    for path in sorted(CONFIGS.glob("*.yaml")):
+        data = yaml.safe_load(path.read_text()) or {}
+        same = restated({k: v for k, v in data.items() if k in defaults}, defaults, "")
+        assert not same, f"{path.name} restates defaults: {same}"
+
+
+def test_reward_terms_are_named_once_and_match_the_weights() -> None:
+    weights = [f.name for f in dataclasses.fields(RewardConfig) if f.name not in REWARD_SETTINGS]
+    assert tuple(weights) == REWARD_TERMS
+    assert set(PENALTY_TERMS) <= set(REWARD_TERMS)
+    with pytest.raises(ValueError, match="REWARD_TERMS"):
+        task.total_reward({"live_thrown": torch.zeros(1)}, RewardConfig())
+
+
+def test_configs_are_found_by_name_from_any_directory(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert config_file("cpu") == config_file("configs/cpu.yaml") == config_file("cpu.yaml")
+    assert load_config("configs/cpu.yaml").train.num_envs == 1024
+    with pytest.raises(ConfigError, match="shipped"):
+        config_file("nonexistent")
+    (tmp_path / "bad.yaml").write_text("trian: {}\n")
+    with pytest.raises(ConfigError, match="unknown sections"):
+        load_config(tmp_path / "bad.yaml")
+
+
+def test_one_override_grammar_everywhere() -> None:
+    assert make_env(num_envs=1, overrides=["env.sim.timestep=0.002"]).base_env.cfg.sim.timestep == 0.002
+    assert load_config(None, ["env.sim.timestep=0.002"]).env.sim.timestep == 0.002
+    with pytest.raises(ConfigError, match="section"):
+        load_env_config(None, ["sim.timestep=0.002"])
+
+
+def test_env_hooks_change_reward_ranges_and_record_substeps() -> None:
+    env = make_env(num_envs=2, normalize=False)
+    base = env.base_env
+    base.set_reward(dataclasses.replace(base.cfg.reward, live_thrown=0.0))
+    assert base.cfg.reward.live_thrown == 0.0
+    with pytest.raises(ValueError, match="unknown sampling ranges"):
+        base.set_ranges({"target.x": [1.0, 2.0]})
+    base.set_ranges({"target.r": [2.0, 2.0]})
+    base.record_substeps()
+    td = env.reset()
+    assert td["policy", "target"][:, 0].tolist() == [2.0, 2.0]
+    env.rollout(3, break_when_any_done=False, auto_reset=False, tensordict=td)
+    log = base.substep_log()
+    assert log.obj_pos.shape == (2, 3 * base.n_sub, 3) and log.failed.shape == (2, 3)
 
 
 def test_yaml_scalars_are_coerced_and_checked() -> None:
@@ -317,10 +401,8 @@ def test_yaml_scalars_are_coerced_and_checked() -> None:
 
 def test_crossing_bonus_is_paid_once_on_entering_the_basket() -> None:
     entered = torch.tensor([True, False])
-    terms = task.reward_terms(live=torch.tensor([True, True]), thrown=torch.tensor([True, True]),
-                              p_obj=torch.zeros(2, 2), v_obj=torch.zeros(2, 2), p_target=torch.ones(2, 2),
-                              qd=torch.zeros(2, 3), qdd=torch.zeros(2, 3), j=torch.zeros(2, 3), radius=0.25,
-                              kernel_a=4.0, entered=entered, cross_err=torch.tensor([0.0, 0.1]))
+    terms = task.reward_terms(record(thrown=torch.tensor([True, True]), entered=entered,
+                                     cross_err=torch.tensor([0.0, 0.1])), EnvConfig().reward, radius=0.25)
     torch.testing.assert_close(terms["crossing"], torch.tensor([1.0, 0.0]))
     cfg = EnvConfig().reward
     assert cfg.crossing == 0.0  # the paper's reward by default
@@ -331,10 +413,8 @@ def test_crossing_bonus_is_paid_once_on_entering_the_basket() -> None:
 
 def test_after_release_only_terms_count_once_the_object_has_left_the_tray() -> None:
     """A wind-up that moves the object away from the target costs nothing with the option on."""
-    terms = task.reward_terms(live=torch.tensor([True, True]), thrown=torch.tensor([False, True]),
-                              p_obj=torch.zeros(2, 2), v_obj=torch.tensor([[-1.0, 0.0], [-1.0, 0.0]]),
-                              p_target=torch.tensor([[3.0, 0.0], [3.0, 0.0]]), qd=torch.zeros(2, 3),
-                              qdd=torch.zeros(2, 3), j=torch.zeros(2, 3), radius=0.25, kernel_a=4.0)
+    terms = task.reward_terms(record(thrown=torch.tensor([False, True]), v_obj=torch.tensor([[-1.0, 0.0], [-1.0, 0.0]]),
+                                     p_target=torch.tensor([[3.0, 0.0], [3.0, 0.0]])), EnvConfig().reward, radius=0.25)
     released = torch.tensor([False, True])
     cfg = EnvConfig().reward
     paper = task.total_reward(terms, cfg, released=released)
@@ -357,7 +437,7 @@ def test_object_on_the_arm_ends_the_episode(end: bool, thrown_on_arm: bool) -> N
     from np_throw.envs.model import build_model
 
     env = make_env(num_envs=1, normalize=False, overrides=[
-        f"task.end_on_arm_contact={str(end).lower()}", f"task.thrown_on_arm={str(thrown_on_arm).lower()}"])
+        f"env.task.end_on_arm_contact={str(end).lower()}", f"env.task.thrown_on_arm={str(thrown_on_arm).lower()}"])
     base = env.base_env
     q0 = torch.tensor([-0.3, 0.6, -0.3])
     base.stage_reset(q0=q0, target=torch.tensor([2.0, 0.5]), object=torch.tensor([0.3, 0.1, 0.1, 0.3, 0.3]))
@@ -400,7 +480,7 @@ def test_observation_statistics_follow_obs_norm_decay(decay: float) -> None:
     1 - decay**(envs x width) and forgets (at 1024 envs within a few steps)."""
     n, steps = 512, 12  # 1 - 0.9999**(512 x 3) = 0.14 per step
     raw = make_env(num_envs=n, seed=3, normalize=False)
-    normed = make_env(num_envs=n, seed=3, overrides=[f"task.obs_norm_decay={decay}"])
+    normed = make_env(num_envs=n, seed=3, overrides=[f"env.task.obs_norm_decay={decay}"])
     key = ("policy", "qd")
     gen = torch.Generator().manual_seed(0)
     td_raw, td_n = raw.reset(), normed.reset()
@@ -419,7 +499,7 @@ def test_observation_statistics_follow_obs_norm_decay(decay: float) -> None:
     assert torch.allclose(vn.scale[key], std, rtol=2e-3) == (decay == 1.0)
     for bad in ("0.0", "1.5"):
         with pytest.raises(ConfigError, match="task.obs_norm_decay"):
-            load_env_config(None, [f"task.obs_norm_decay={bad}"])
+            load_env_config(None, [f"env.task.obs_norm_decay={bad}"])
 
 
 def test_whole_run_normalization_of_a_constant_feature_is_finite() -> None:

@@ -94,7 +94,7 @@ def test_integrated_state_is_the_policy_observation() -> None:
 
 @pytest.mark.parametrize("action_type", ["acceleration", "velocity"])
 def test_other_action_types(action_type: str) -> None:
-    env = make_env(num_envs=2, normalize=False, overrides=[f"task.action_type={action_type}"])
+    env = make_env(num_envs=2, normalize=False, overrides=[f"env.task.action_type={action_type}"])
     td = env.reset()
     td["action"] = torch.full((2, 3), 0.5)
     out = env.step(td)["next"]

@@ -7,8 +7,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from np_throw.config import ConfigError, load_config
+from np_throw.config import ConfigError
 from np_throw.modules import ConcatMLP
+from np_throw.train_config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -44,7 +45,8 @@ def test_bad_matmul_dtype_is_a_clear_error() -> None:
 
 
 def test_bfloat16_run_checkpoints_and_evaluates_with_its_numerics(tmp_path: Path) -> None:
-    from np_throw.evaluate import Policy, evaluate
+    from np_throw.evaluate import evaluate
+    from np_throw.rollout import Policy
     from np_throw.train import Trainer
 
     cfg = load_config(ROOT / "configs" / "tiny.yaml", ["train.matmul_dtype=bfloat16", "train.total_frames=128"])

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from np_throw.config import EnvConfig, load_env_config
 from np_throw.envs import make_env
+from np_throw.envs.config import EnvConfig, load_env_config
 from np_throw.envs.model import build_model
 from np_throw.envs.physics import BatchSim
 from np_throw.envs.scripted import THROW_SEGMENTS, run_profile
@@ -31,7 +31,7 @@ def test_model_geometry_matches_ur5e() -> None:
 
 def tilt_test(mu_s: float, mu_k: float, seconds: float = 2.0, rate: float = 0.4) -> tuple[float, np.ndarray]:
     """Tilt the level tray slowly (front down); return the breakaway tilt (rad) and slide [m] over time."""
-    cfg = load_env_config(None, ["sim.timestep=0.002"])
+    cfg = load_env_config(None, ["env.sim.timestep=0.002"])
     sim = BatchSim(cfg, 1)
     ids = np.array([0])
     sim.set_objects(ids, {"mass": np.array([0.5]), "width": np.array([0.10]), "height": np.array([0.05]),

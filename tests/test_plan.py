@@ -12,13 +12,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from np_throw.config import PlanConfig, SafetyConfig, load_env_config
-from np_throw.geometry import ThrowGeometry
-from np_throw.objects import PRESETS, parse_object
-from np_throw.plan import assess, export, main, parse_q0, plan_throw
-from np_throw.robot_log import TRAJECTORY_COLUMNS
-from np_throw.safety import SafetyError, check_clearance, check_ee_speed, check_joints, check_success, gate
-from np_throw.trajectory import Trajectory, planar_to_ur, read_trajectory, ur_to_planar
+from np_throw.envs.config import load_env_config
+from np_throw.planning.config import PlanConfig, SafetyConfig
+from np_throw.planning.geometry import ThrowGeometry
+from np_throw.planning.objects import PRESETS, parse_object
+from np_throw.planning.plan import assess, export, main, parse_q0, plan_throw
+from np_throw.planning.safety import SafetyError, check_clearance, check_ee_speed, check_joints, check_success, gate
+from np_throw.ur5e import TRAJECTORY_COLUMNS, Trajectory, planar_to_ur, read_trajectory, ur_to_planar
 
 ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINT = ROOT / "checkpoints" / "cpu_seed0.pt"
@@ -246,14 +246,14 @@ def test_export_refuses_when_nothing_passed(result, tmp_path):
 
 
 def test_plot(result, tmp_path):
-    from np_throw.throw_figure import plot_throw
+    from np_throw.planning.throw_figure import plot_throw
 
     path = plot_throw(result, tmp_path / "throw.png")
     assert path.stat().st_size > 20_000
 
 
 def test_video_gif(result, tmp_path):
-    from np_throw.render import RenderError, frames, render_throw
+    from np_throw.planning.render import RenderError, frames, render_throw
 
     try:
         imgs = frames(result, fps=4, width=160, height=90)
@@ -306,7 +306,7 @@ def test_gate_refuses_a_stream_that_does_not_end_at_rest():
 
 
 def test_each_braked_stream_ends_at_rest_whatever_the_others_do():
-    from np_throw.trajectory import upsample
+    from np_throw.planning.trajectory import upsample
 
     env_cfg = load_env_config(None)
     q0 = np.repeat(HOME[None], 2, 0)

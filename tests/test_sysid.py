@@ -11,14 +11,16 @@ import numpy as np
 import pytest
 import torch
 
-from np_throw.config import Config, PlanConfig, load_config, load_env_config
-from np_throw.robot_log import write_robot_log
+from np_throw.envs.config import load_env_config
+from np_throw.envs.effects import EFFECTS, get_effect, parse_effects
+from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim
 from np_throw.sysid.diagnose import diagnose, report
-from np_throw.sysid.effects import EFFECTS, get_effect, parse_effects
 from np_throw.sysid.excite import excitation, simulate_logs
 from np_throw.sysid.gains import fit_gains
 from np_throw.sysid.logs import HARDWARE_HEADER, LogError, read_log, write_hardware_log
+from np_throw.train_config import Config, load_config
+from np_throw.ur5e import write_robot_log
 
 # test settings: the env's 1 kHz physics (at 2 ms MuJoCo's dry friction chatters against the stiff
 # servos), 6 trajectories (4 fit, 2 held out)
@@ -135,7 +137,7 @@ def test_env_applies_identified_effects() -> None:
     from np_throw.envs import make_env
 
     def run(effects: list[dict]) -> np.ndarray:
-        cfg = load_env_config(None, ["sim.timestep=0.002"])
+        cfg = load_env_config(None, ["env.sim.timestep=0.002"])
         cfg.robot.effects = effects
         env = make_env(cfg, num_envs=2, seed=0, normalize=False)
         td = env.reset()
@@ -148,7 +150,7 @@ def test_env_applies_identified_effects() -> None:
     delayed = run([{"name": "delay", "params": {"delay": 0.05}}])
     assert np.abs(plain - delayed).max() > 1e-3  # the delayed arm lags behind
     with pytest.raises(Exception, match="robot.effects"):
-        load_env_config(None, ["robot.effects=[{name: teleport}]"])
+        load_env_config(None, ["env.robot.effects=[{name: teleport}]"])
     assert parse_effects([{"name": "lag", "params": {"tau": 0.02}}], 3)[0][1][0] == pytest.approx(0.02)
 
 
@@ -276,7 +278,7 @@ def test_cli_excite_diagnose_and_load_model(tmp_path: Path) -> None:
 
 def write_throw_set(tmp_path: Path, n: int, seed: int, truth: list) -> Path:
     from np_throw.sysid.throws import synthetic_throws, write_throws
-    from np_throw.trajectory import write_trajectory
+    from np_throw.ur5e import write_trajectory
 
     cfg = load_config(None)
     throws, trajs = synthetic_throws(cfg.env, n, seed, truth)

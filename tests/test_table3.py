@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from np_throw.config import PlanConfig
-from np_throw.table3 import OBJECTS, PAPER, TARGETS, table3
+from np_throw.planning.config import PlanConfig
+from np_throw.planning.table3 import OBJECTS, PAPER, TARGETS, table3
 
 CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "cpu_seed0.pt"
 

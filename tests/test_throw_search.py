@@ -1,9 +1,8 @@
-"""scripts/find_throw.py (the batched cross-entropy search, its per-configuration mode) and
-scripts/clone_throws.py (behaviour cloning of the searched throws)."""
+"""np_throw.tools.find_throw (the batched cross-entropy search, its per-configuration mode) and
+np_throw.tools.clone_throws (behaviour cloning of the searched throws)."""
 
 from __future__ import annotations
 
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -11,20 +10,15 @@ from pathlib import Path
 import pandas as pd
 import torch
 
-from np_throw.evaluate import evaluate, read_configs
+from np_throw.evaluate import evaluate
+from np_throw.rollout import read_configs
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def load_script():
-    spec = importlib.util.spec_from_file_location("find_throw", ROOT / "scripts" / "find_throw.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_cem_blocks_search_independently() -> None:
-    ft = load_script()
+    from np_throw.tools import find_throw as ft
+
     goals = torch.tensor([[0.5, -0.5], [-0.8, 0.2], [0.0, 0.9]])  # one optimum per block, segments x joints = 1 x 2
 
     def score(p: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -40,13 +34,13 @@ def test_cem_blocks_search_independently() -> None:
 
 
 def script(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
 
 
 def test_per_configuration_mode_writes_an_evaluate_csv(tmp_path: Path) -> None:
     out = tmp_path / "reach.csv"
-    res = script("scripts/find_throw.py", "--configs", "3", "--pop", "4", "--iters", "2", "--segments", "2",
-                 "--timestep", "0.002", "--out", str(out), "target.r=[2.5,3.5]")
+    res = script("np_throw.tools.find_throw", "--configs", "3", "--pop", "4", "--iters", "2", "--segments", "2",
+                 "--timestep", "0.002", "--out", str(out), "env.target.r=[2.5,3.5]")
     assert res.returncode == 0, res.stderr[-3000:]
     assert "of 3 configurations" in res.stdout
     table = read_configs(out)
@@ -60,14 +54,14 @@ def test_per_configuration_mode_writes_an_evaluate_csv(tmp_path: Path) -> None:
 
 def test_clone_fits_the_demonstrations_and_writes_an_evaluable_checkpoint(tmp_path: Path) -> None:
     demos = tmp_path / "demos.csv"
-    res = script("scripts/find_throw.py", "--configs", "2", "--pop", "4", "--iters", "1", "--segments", "2",
+    res = script("np_throw.tools.find_throw", "--configs", "2", "--pop", "4", "--iters", "1", "--segments", "2",
                  "--timestep", "0.002", "--out", str(demos))
     assert res.returncode == 0, res.stderr[-3000:]
     table = pd.read_csv(demos)
     table["search_success"] = True  # clone them whatever the tiny search found
     table.to_csv(demos, index=False)
     out = tmp_path / "cloned.pt"
-    res = script("scripts/clone_throws.py", "--checkpoint", "checkpoints/cpu_seed0.pt", "--demos", str(demos),
+    res = script("np_throw.tools.clone_throws", "--checkpoint", "checkpoints/cpu_seed0.pt", "--demos", str(demos),
                  "--out", str(out), "--epochs", "20", "--lr", "1e-3", "--keep-envs", "4")
     assert res.returncode == 0, res.stderr[-3000:]
     errors = [float(line.split("demo action error ")[1].split(",")[0]) for line in res.stdout.splitlines()
@@ -77,6 +71,6 @@ def test_clone_fits_the_demonstrations_and_writes_an_evaluable_checkpoint(tmp_pa
     assert summary["num_configs"] == 4
     table["search_success"] = False
     table.to_csv(demos, index=False)
-    res = script("scripts/clone_throws.py", "--checkpoint", "checkpoints/cpu_seed0.pt", "--demos", str(demos),
+    res = script("np_throw.tools.clone_throws", "--checkpoint", "checkpoints/cpu_seed0.pt", "--demos", str(demos),
                  "--out", str(out))
     assert res.returncode != 0 and "no successful demonstration" in res.stderr

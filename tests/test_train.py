@@ -24,11 +24,6 @@ def run(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
 
 
-def run_script(name: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ROOT / "scripts" / name), *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=600)
-
-
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run_dir = tmp_path_factory.mktemp("runs") / "tiny"
@@ -135,18 +130,25 @@ def test_plot_reference_lines_only_when_asked(tiny_run: Path) -> None:
 
 
 def test_curriculum_widens_from_the_easy_ranges(tmp_path: Path) -> None:
-    from np_throw.config import load_env_config
     from np_throw.curriculum import Curriculum
+    from np_throw.envs import ThrowEnv
+    from np_throw.envs.config import load_env_config
 
     full = load_env_config(None)
     cur = Curriculum(full, str(ROOT / "configs" / "easy.yaml"), threshold=0.5, step=0.25)
-    assert full.target.r == [1.6, 2.0] and full.object.mass == [0.5, 0.5]  # level 0: the easy ranges
+    env = ThrowEnv(num_envs=2)
+    env.set_ranges(cur.ranges())
+    assert env.cfg.target.r == [1.6, 2.0] and env.cfg.object.mass == [0.5, 0.5]  # level 0: the easy ranges
     assert not cur.update(0.4) and cur.level == 0.0
     assert cur.update(0.6) and cur.level == 0.25
-    assert full.target.r == pytest.approx([1.6 - 0.25 * 0.1, 2.0 + 0.25 * 1.5])
+    env.set_ranges(cur.ranges())
+    assert env.cfg.target.r == pytest.approx([1.6 - 0.25 * 0.1, 2.0 + 0.25 * 1.5])
     for _ in range(5):
         cur.update(0.9)
-    assert cur.level == 1.0 and full.target.r == pytest.approx([1.5, 3.5]) and full.object.mass == [0.1, 1.0]
+    env.set_ranges(cur.ranges())
+    assert cur.level == 1.0 and env.cfg.target.r == pytest.approx([1.5, 3.5]) and env.cfg.object.mass == [0.1, 1.0]
+    assert full.target.r == [1.5, 3.5]  # the run's own config is left as it was
+    assert float(env.reset()["policy", "target"][:, 0].max()) <= 3.5
 
     run_dir = tmp_path / "cur"
     res = run("np_throw.train", "--config", "configs/tiny.yaml", "--run-dir", str(run_dir),
@@ -160,8 +162,8 @@ def test_curriculum_widens_from_the_easy_ranges(tmp_path: Path) -> None:
 
 
 def test_reward_scale_scales_what_ppo_sees_not_the_logged_return(tmp_path: Path) -> None:
-    from np_throw.config import load_config
     from np_throw.train import Trainer
+    from np_throw.train_config import load_config
 
     scale = 0.01
     trainer = Trainer(load_config(ROOT / "configs" / "tiny.yaml", [f"train.reward_scale={scale}"]), tmp_path)
@@ -178,8 +180,8 @@ def test_rescored_actions_give_a_zero_kl_before_the_update(tmp_path: Path, matmu
     # an actor whose mean sits deep in the tanh's saturation: the collector scores the exact
     # pre-tanh samples, the loss the ones rebuilt from the rounded actions; rescoring makes the
     # two agree, so that the adaptive lr sees only the update's own KL
-    from np_throw.config import load_config
     from np_throw.train import Trainer
+    from np_throw.train_config import load_config
 
     trainer = Trainer(load_config(ROOT / "configs" / "tiny.yaml", [f"train.matmul_dtype={matmul_dtype}"]), tmp_path)
     with torch.no_grad():
@@ -197,9 +199,9 @@ def test_rescored_actions_give_a_zero_kl_before_the_update(tmp_path: Path, matmu
 
 
 def test_kl_sources_reports_a_zero_kl_for_rescored_actions(tiny_run: Path) -> None:
-    # scripts/kl_sources.py: the rescored KL before any update is 0, and every sample of the
+    # np_throw.tools.kl_sources: the rescored KL before any update is 0, and every sample of the
     # batch is counted as saturated or not
-    res = run_script("kl_sources.py", str(tiny_run), str(tiny_run / "latest.pt"), "--saturated", "0.5")
+    res = run("np_throw.tools.kl_sources", str(tiny_run), str(tiny_run / "latest.pt"), "--saturated", "0.5")
     assert res.returncode == 0, res.stderr[-3000:]
     before = re.search(r"before any update: KL (\S+) \(collector's log-probs\), (\S+) \(rescored\)", res.stdout)
     assert before is not None, res.stdout
@@ -210,8 +212,8 @@ def test_kl_sources_reports_a_zero_kl_for_rescored_actions(tiny_run: Path) -> No
 
 
 def test_reward_schedule_changes_the_weights_at_the_stated_frames(tmp_path: Path) -> None:
-    from np_throw.config import load_config
     from np_throw.train import Trainer
+    from np_throw.train_config import load_config
 
     schedule = ("train.reward_schedule=[{frames: 128, set: {live_thrown: 0.0}},"
                 " {frames: 256, set: {after_release_only: [velocity_to_target]}}]")
@@ -240,15 +242,16 @@ def test_reward_schedule_changes_the_weights_at_the_stated_frames(tmp_path: Path
     ("[{frames: 10, set: {}}]", "non-empty mapping"),
 ])
 def test_bad_reward_schedule_is_a_clear_error(schedule: str, message: str) -> None:
-    from np_throw.config import ConfigError, load_config
+    from np_throw.config import ConfigError
+    from np_throw.train_config import load_config
 
     with pytest.raises(ConfigError, match=message.replace("[", r"\[").replace("]", r"\]")):
         load_config(ROOT / "configs" / "tiny.yaml", [f"train.reward_schedule={schedule}"])
 
 
 def test_max_wall_time_stops_after_the_iteration_that_reaches_it(tmp_path: Path) -> None:
-    from np_throw.config import load_config
     from np_throw.train import Trainer
+    from np_throw.train_config import load_config
 
     cfg = load_config(ROOT / "configs" / "tiny.yaml", ["train.total_frames=512", "train.max_wall_time_s=1e-6"])
     trainer = Trainer(cfg, tmp_path)
@@ -262,8 +265,8 @@ def test_max_wall_time_stops_after_the_iteration_that_reaches_it(tmp_path: Path)
 
 
 def test_resume_continues_the_random_streams(tmp_path: Path) -> None:
-    from np_throw.config import load_config
     from np_throw.train import Trainer
+    from np_throw.train_config import load_config
 
     cfg = load_config(ROOT / "configs" / "tiny.yaml")
     trainer = Trainer(cfg, tmp_path)
@@ -282,8 +285,8 @@ def test_resume_continues_the_random_streams(tmp_path: Path) -> None:
 def test_resume_from_a_checkpoint_without_optimizer_state(tiny_run: Path, tmp_path: Path) -> None:
     """A shipped checkpoint (checkpoints/, optimizer stripped) continues training: the networks
     and counters come back, Adam starts afresh."""
-    from np_throw.config import load_config
     from np_throw.train import Trainer
+    from np_throw.train_config import load_config
 
     ck = torch.load(tiny_run / "latest.pt", weights_only=False)
     del ck["optim"]
@@ -297,8 +300,8 @@ def test_resume_from_a_checkpoint_without_optimizer_state(tiny_run: Path, tmp_pa
 
 
 def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(tmp_path: Path) -> None:
-    from np_throw.config import load_config
     from np_throw.train import Trainer
+    from np_throw.train_config import load_config
 
     overrides = ["train.total_frames=384", "train.eval_every=2", "train.eval_timestep=0.001"]
     cfg = load_config(ROOT / "configs" / "tiny.yaml", [*overrides, "train.eval_configs=6", "train.snapshot_every=2"])
@@ -307,9 +310,9 @@ def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(t
     snapshot = torch.load(tmp_path / "snapshots" / "iter_0002.pt", weights_only=False)
     assert sorted(p.name for p in (tmp_path / "snapshots").iterdir()) == ["iter_0002.pt"]
     assert snapshot["iteration"] == 2 and snapshot["frames"] == 256
-    # scripts/snapshot_study.py judges the snapshot on the run's evaluation set: its bands add up
+    # np_throw.tools.snapshot_study judges the snapshot on the run's evaluation set: its bands add up
     # to the periodic evaluation of the same iteration
-    res = run_script("snapshot_study.py", str(tmp_path), "env.sim.timestep=0.001")
+    res = run("np_throw.tools.snapshot_study", str(tmp_path), "env.sim.timestep=0.001")
     assert res.returncode == 0, res.stderr[-3000:]
     study = pd.read_csv(tmp_path / "snapshot_study.csv")
     assert study["iteration"].unique().tolist() == [2] and len(study) == 4
@@ -338,7 +341,8 @@ def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(t
 
 
 def test_bad_eval_and_snapshot_settings_are_a_clear_error() -> None:
-    from np_throw.config import ConfigError, load_config
+    from np_throw.config import ConfigError
+    from np_throw.train_config import load_config
 
     with pytest.raises(ConfigError, match="train.eval_every"):
         load_config(ROOT / "configs" / "tiny.yaml", ["train.eval_every=-1"])

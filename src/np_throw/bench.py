@@ -20,14 +20,13 @@ import json
 import time
 from pathlib import Path
 
-import gymnasium as gym
 import mujoco
 import mujoco.batch
 import numpy as np
 import torch
 
-from np_throw.config import EnvConfig, load_env_config
 from np_throw.envs import ThrowEnv, make_env
+from np_throw.envs.config import EnvConfig, load_env_config
 from np_throw.envs.physics import CTRL_SPEC
 from np_throw.envs.transforms import integrate
 
@@ -87,33 +86,37 @@ def bench_raw(cfg: EnvConfig, n: int, steps: int) -> float:
     return n * steps / (time.perf_counter() - t0)
 
 
-class SingleThrowEnv(gym.Env):
-    """One MjData of the throwing model as a gymnasium env (the baseline only): applies one
-    PD control per physics step, n_sub physics steps per env step, as the batched runs do."""
-
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, cfg: EnvConfig):
-        self.model, self.data, self.init = model, data, mujoco.MjData(model)
-        mujoco.mj_copyData(self.init, model, data)
-        self.n_sub = cfg.sim.substeps
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (model.nq + model.nv,), np.float64)
-        self.action_space = gym.spaces.Box(-np.inf, np.inf, (self.n_sub, model.nu), np.float64)
-
-    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
-        super().reset(seed=seed)
-        mujoco.mj_copyData(self.data, self.model, self.init)
-        return np.concatenate([self.data.qpos, self.data.qvel]), {}
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
-        d = self.data
-        for k in range(self.n_sub):
-            d.ctrl[:] = action[k]
-            mujoco.mj_step(self.model, d)
-        return np.concatenate([d.qpos, d.qvel]), 0.0, False, False, {}
-
-
-def bench_gym(cfg: EnvConfig, n: int, steps: int) -> float:
+def bench_gym(cfg: EnvConfig, n: int, steps: int) -> float | None:
     """Env steps/s of a gymnasium SyncVectorEnv of single-MjData envs on the same states and
-    controls."""
+    controls; None without gymnasium (``pip install -e ".[bench]"``)."""
+    try:
+        import gymnasium as gym
+    except ImportError:
+        return None
+
+    class SingleThrowEnv(gym.Env):
+        """One MjData of the throwing model as a gymnasium env (the baseline only): applies one
+        PD control per physics step, n_sub physics steps per env step, as the batched runs do."""
+
+        def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, cfg: EnvConfig):
+            self.model, self.data, self.init = model, data, mujoco.MjData(model)
+            mujoco.mj_copyData(self.init, model, data)
+            self.n_sub = cfg.sim.substeps
+            self.observation_space = gym.spaces.Box(-np.inf, np.inf, (model.nq + model.nv,), np.float64)
+            self.action_space = gym.spaces.Box(-np.inf, np.inf, (self.n_sub, model.nu), np.float64)
+
+        def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+            super().reset(seed=seed)
+            mujoco.mj_copyData(self.data, self.model, self.init)
+            return np.concatenate([self.data.qpos, self.data.qvel]), {}
+
+        def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
+            d = self.data
+            for k in range(self.n_sub):
+                d.ctrl[:] = action[k]
+                mujoco.mj_step(self.model, d)
+            return np.concatenate([d.qpos, d.qvel]), 0.0, False, False, {}
+
     sim = reset_states(cfg, n).sim
     batch = sim.batch
     ctrl = random_controls(cfg, sim.arm_q.copy(), steps + 1)
@@ -134,7 +137,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--steps", type=int, default=16, help="env steps per measurement")
     p.add_argument("--gym-steps", type=int, default=3, help="env steps for the (slow) gymnasium baseline")
     p.add_argument("--config", type=Path, default=None)
-    p.add_argument("overrides", nargs="*", help="key=value config overrides")
+    p.add_argument("overrides", nargs="*", help="env.key=value config overrides")
     args = p.parse_args(argv)
     if args.num_envs < 1 or args.steps < 1:
         p.error("--num-envs and --steps must be >= 1")
@@ -148,13 +151,16 @@ def main(argv: list[str] | None = None) -> dict:
     raw = 0.5 * (raw_before + bench_raw(cfg, n, args.steps))
     print(f"raw mujoco.batch      {raw:10.0f} env steps/s")
     gym_rate = bench_gym(cfg, n, args.gym_steps)
-    print(f"gymnasium SyncVectorEnv {gym_rate:8.0f} env steps/s")
+    if gym_rate is None:
+        print("gymnasium SyncVectorEnv  (not installed: pip install -e \".[bench]\")")
+    else:
+        print(f"gymnasium SyncVectorEnv {gym_rate:8.0f} env steps/s")
     result = {
         "env_steps_per_s": round(env, 1),
         "raw_physics_steps_per_s": round(raw, 1),
-        "gym_steps_per_s": round(gym_rate, 1),
+        "gym_steps_per_s": None if gym_rate is None else round(gym_rate, 1),
         "ratio_vs_raw": round(env / raw, 3),
-        "ratio_vs_gym": round(env / gym_rate, 2),
+        "ratio_vs_gym": None if gym_rate is None else round(env / gym_rate, 2),
         "num_envs": n,
         "timestep": cfg.sim.timestep,
         "substeps": cfg.sim.substeps,

@@ -3,7 +3,7 @@
 Reads each run's ``progress.csv`` and writes ``learning_curves.png``: success rate and mean
 return against frames and against wall time (one line per run; the deterministic evaluations
 of ``train.eval_every``, where the run has them, as dashed lines with markers). ``--reference``
-adds the paper's result and the CPU goal of docs/training.md as reference lines.
+adds the paper's result and the CPU goal (docs/results.md) as reference lines.
 """
 
 from __future__ import annotations

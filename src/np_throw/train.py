@@ -31,11 +31,13 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
-from np_throw.config import Config, load_config, staged_reward, to_dict
+from np_throw.config import to_dict
 from np_throw.curriculum import Curriculum
 from np_throw.envs import make_env, vecnorm_of
+from np_throw.envs.config import load_env_config
 from np_throw.evaluate import FixedConfigsEval
 from np_throw.modules import make_actor, make_critic
+from np_throw.train_config import Config, load_config, staged_reward
 
 # glibc maps and unmaps big tensors over and over on this machine kind; these made the
 # PPO update 20-35 % faster in a measurement on a 2-core machine of this kind. They must be
@@ -69,8 +71,7 @@ class Trainer:
         t = cfg.train
         torch.manual_seed(t.seed)
         self.device = resolve_device(t.device)
-        self.env = make_env(copy.deepcopy(cfg.env), num_envs=t.num_envs, seed=t.seed)  # own copy: a
-        # curriculum edits its ranges, the saved config keeps the run's
+        self.env = make_env(cfg.env, num_envs=t.num_envs, seed=t.seed)
         if t.reward_scale != 1.0:  # after RewardSum: episode returns are logged unscaled
             self.env.append_transform(RewardScaling(loc=0.0, scale=t.reward_scale))
         self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device, t.matmul_dtype)
@@ -83,15 +84,15 @@ class Trainer:
         self.lr = t.lr
         self.iteration, self.frames, self.wall = 0, 0, 0.0
         self.best_success = -1.0
-        self.curriculum = (Curriculum(self.env.base_env.cfg, t.curriculum, t.curriculum_threshold, t.curriculum_step)
+        self.curriculum = (Curriculum(cfg.env, t.curriculum, t.curriculum_threshold, t.curriculum_step)
                            if t.curriculum else None)
+        self.apply_curriculum()
         self.reward_stage = 0
         self.apply_reward_schedule()
         self.evaluator = None
         if t.eval_every > 0:
-            eval_env = copy.deepcopy(cfg.env)
-            if t.eval_timestep is not None:
-                eval_env.sim.timestep = t.eval_timestep
+            eval_env = load_env_config(cfg.env, [] if t.eval_timestep is None else
+                                       [f"env.sim.timestep={t.eval_timestep}"])
             self.evaluator = FixedConfigsEval(eval_env, t.eval_configs, t.eval_seed, self.run_dir / "eval_configs.csv")
 
     # ------------------------------------------------------------ checkpoints
@@ -139,7 +140,7 @@ class Trainer:
                 torch.cuda.set_rng_state_all(cuda)
         if self.curriculum is not None:
             self.curriculum.level = float(ck.get("curriculum_level", 0.0))
-            self.curriculum.apply()
+            self.apply_curriculum()
         self.apply_reward_schedule()
 
     def apply_reward_schedule(self) -> None:
@@ -148,11 +149,16 @@ class Trainer:
         if not self.cfg.train.reward_schedule:
             return
         reward, k = staged_reward(self.cfg.env.reward, self.cfg.train.reward_schedule, self.frames)
-        self.env.base_env.cfg.reward = reward
+        self.env.base_env.set_reward(reward)
         if k != self.reward_stage:
             print(f"reward stage {k} from {self.frames} frames: "
                   f"{self.cfg.train.reward_schedule[k - 1].set if k else 'env.reward'}", flush=True)
         self.reward_stage = k
+
+    def apply_curriculum(self) -> None:
+        """Give the env the sampling ranges of the curriculum's level (no curriculum: nothing)."""
+        if self.curriculum is not None:
+            self.env.base_env.set_ranges(self.curriculum.ranges())
 
     @property
     def level(self) -> float:
@@ -306,6 +312,7 @@ class Trainer:
                 self.append_progress(row)
                 sr = stats["success_rate"]
                 if self.curriculum is not None and self.curriculum.update(sr):
+                    self.apply_curriculum()
                     print(f"curriculum: level {self.curriculum.level:.2f}", flush=True)
                 self.apply_reward_schedule()  # for the next batch
                 score = sr if self.evaluator is None else evals.get("eval_success", math.nan)

@@ -1,11 +1,11 @@
 """``python -m np_throw.deploy --trajectory DIR/trajectory.csv --robot-ip IP [--dry-run] [--log FILE]``.
 
 Reads an exported trajectory (``plan --out``), re-checks the joint limits of the safety gate
-(``configs/plan.yaml``'s ``plan.safety``), then streams it (see
+(``plan.safety``, np_throw.planning.config), then streams it (see
 :mod:`np_throw.deploy.streamer`). ``--dry-run`` validates and runs the loop against a
 simulated robot on a virtual clock, without a robot or ur_rtde. The measured run is written
 to ``--log`` (default: ``robot_log.csv`` beside the trajectory) in the project's robot-log
-layout (``np_throw.robot_log.ROBOT_LOG_COLUMNS``), which ``python -m np_throw.sysid`` reads.
+layout (``np_throw.ur5e.ROBOT_LOG_COLUMNS``), which ``python -m np_throw.sysid`` reads.
 Exit status: 0 completed, 1 refused or aborted (the robot stopped), 2 bad input, 130 Ctrl-C.
 """
 
@@ -17,11 +17,13 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from np_throw.config import CONFIG_DIR, ConfigError, DeployConfig, PlanConfig, load_section
+from np_throw.config import ConfigError, check_sections, load_section
+from np_throw.deploy.config import DeployConfig
 from np_throw.deploy.robots import SimulatedRobot, connect
 from np_throw.deploy.streamer import DeployError, MonotonicClock, VirtualClock, stream
-from np_throw.safety import check_joints
-from np_throw.trajectory import read_trajectory
+from np_throw.planning.config import PlanConfig
+from np_throw.planning.safety import check_joints
+from np_throw.ur5e import read_trajectory
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,15 +33,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robot-ip", default=None, help="the robot's address (not needed with --dry-run)")
     p.add_argument("--dry-run", action="store_true", help="validate and simulate; no robot")
     p.add_argument("--log", type=Path, default=None, help="measured run CSV (default: beside the trajectory)")
-    p.add_argument("--config", type=Path, default=CONFIG_DIR / "plan.yaml", help="YAML with plan: and deploy:")
+    p.add_argument("--config", default=None, help="YAML with plan: and deploy: sections (default: the defaults)")
     p.add_argument("overrides", nargs="*", help="deploy.key=value or plan.safety.key=value")
     args = p.parse_args(argv)
     try:
-        cfg = load_section(DeployConfig, "deploy", args.config, [o for o in args.overrides if o.startswith("deploy.")])
-        plan = load_section(PlanConfig, "plan", args.config, [o for o in args.overrides if o.startswith("plan.")])
-        bad = [o for o in args.overrides if not o.startswith(("deploy.", "plan."))]
-        if bad:
-            raise ConfigError(f"overrides {bad}: expected deploy.key=value or plan.key=value")
+        check_sections(args.overrides, ("deploy", "plan"), "deploy")
+        cfg = load_section(DeployConfig, "deploy", args.config, args.overrides)
+        plan = load_section(PlanConfig, "plan", args.config, args.overrides)
         if not args.dry_run and not args.robot_ip:
             raise ValueError("--robot-ip: needed unless --dry-run")
         traj = read_trajectory(args.trajectory)

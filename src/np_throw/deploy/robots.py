@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from np_throw.robot_log import N_UR
+from np_throw.ur5e import N_UR
 
 
 def _vec(name: str, v: Any) -> np.ndarray:

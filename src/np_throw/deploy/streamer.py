@@ -20,9 +20,8 @@ from typing import Protocol
 import numpy as np
 from tqdm import tqdm
 
-from np_throw.config import DeployConfig
-from np_throw.robot_log import N_UR, write_robot_log
-from np_throw.trajectory import Trajectory
+from np_throw.deploy.config import DeployConfig
+from np_throw.ur5e import N_UR, Trajectory, write_robot_log
 
 SPIN = 0.001  # s; MonotonicClock sleeps until this much before a deadline, then spins
 

@@ -8,7 +8,7 @@ import torch
 from torchrl.envs import CatFrames, Compose, RewardSum, StepCounter, TransformedEnv
 from torchrl.envs.transforms import VecNormV2
 
-from np_throw.config import EnvConfig, load_env_config
+from np_throw.envs.config import EnvConfig, load_env_config
 from np_throw.envs.normalization import RunningNorm
 from np_throw.envs.throw_env import CRITIC_KEYS, ThrowEnv
 from np_throw.envs.transforms import LAST_ACTION_KEY, POLICY_STATE_KEYS, JerkIntegrator
@@ -35,7 +35,7 @@ def make_env(cfg: EnvConfig | str | Path | dict | None = None, num_envs: int = 1
     """``TransformedEnv(ThrowEnv, Compose(JerkIntegrator, [CatFrames], VecNorm, StepCounter, RewardSum))``.
 
     cfg: an EnvConfig, a YAML path (its ``env:`` section), a dict, or None for the paper's;
-    overrides: ``key=value`` strings applied on top (e.g. ``"sim.timestep=0.001"``).
+    overrides: ``env.key=value`` strings applied on top (e.g. ``"env.sim.timestep=0.001"``).
     The observation normalization keeps running statistics over the batch (RunningNorm, a
     VecNormV2; its decay ``task.obs_norm_decay``, 1.0: the whole run);
     freeze it for evaluation with ``vecnorm_of(env).freeze()``.

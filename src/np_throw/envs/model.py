@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from np_throw.config import PLANAR_JOINTS, EnvConfig
+from np_throw.envs.config import PLANAR_JOINTS, EnvConfig
 
 ENV_BIT, ROBOT_BIT, OBJECT_BIT = 1, 2, 4
 LINK_BODIES = ("upper_arm", "forearm", "wrist")

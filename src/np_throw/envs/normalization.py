@@ -5,7 +5,7 @@ with ``var = E[x^2] - E[x]^2``. Two things in it matter for training here:
 
 - with ``reduce_batch_dims=True`` each step weighs ``1 - decay**numel`` (numel = envs x feature
   width): at torchrl's default decay 0.9999 and 1024 envs the statistics cover the last ~4
-  steps and swing with the phase of the episodes in flight (docs/training.md, run 25);
+  steps and swing with the phase of the episodes in flight;
 - at ``decay=1.0`` (count-based, every step since the start weighs the same) the subtraction
   rounds below zero for a feature that never varies, and the normalized value is NaN.
 

@@ -23,7 +23,8 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from np_throw.config import PLANAR_JOINTS, EnvConfig
+from np_throw.envs.config import PLANAR_JOINTS, EnvConfig
+from np_throw.envs.effects import Effect, ModelParams, parse_effects
 from np_throw.envs.model import (
     ARM_GEOMS,
     ModelIndex,
@@ -32,7 +33,6 @@ from np_throw.envs.model import (
     object_geom_size,
     object_inertia,
 )
-from np_throw.sysid.effects import Effect, ModelParams, parse_effects
 
 MAX_PENETRATION = 0.02  # m
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
@@ -235,7 +235,7 @@ class BatchSim:
         s = self.idx.sensors
         g = self.idx.obj_geom
         failed = np.zeros(n, dtype=bool)
-        qpos, qvel, sdata = [], [], []
+        qpos, qvel, sdata, on_tray = [], [], [], []
         for k0 in range(0, n_sub, chunk):
             ctrl = self._controls(q_ref[:, k0:k0 + chunk], qd_ref[:, k0:k0 + chunk])
             self._geom_friction[:, g, 0] = np.where(self._slipping, self.mu_k, self.mu_s)
@@ -252,15 +252,15 @@ class BatchSim:
             qpos.append(out["qpos"])
             qvel.append(out["qvel"])
             sdata.append(out["sensordata"])
-            on_tray = self._on_tray(out["sensordata"][:, -1], out["qpos"][:, -1])
+            on_tray.append(self._on_tray(out["sensordata"], out["qpos"]))
             rel_vx = np.abs(out["sensordata"][:, -1, s["object_rel_linvel"].start])
-            self._slipping = on_tray & (rel_vx > self.cfg.sim.slip_speed)
+            self._slipping = on_tray[-1][:, -1] & (rel_vx > self.cfg.sim.slip_speed)
         qp, qv, sd = np.concatenate(qpos, 1), np.concatenate(qvel, 1), np.concatenate(sdata, 1)
         warn = np.asarray(self.batch.warning)
         failed |= (warn != self._warn0).reshape(n, -1).any(axis=1)
         self._warn0 = np.array(warn, copy=True)
         failed |= ~np.isfinite(self.qpos).all(axis=1) | ~np.isfinite(self.qvel).all(axis=1)
-        on = self._on_tray(sd, qp)
+        on = np.concatenate(on_tray, 1)
         rel_vx = np.abs(sd[..., s["object_rel_linvel"].start])
         record = SubstepRecord(
             obj_pos=qp[..., self.idx.obj_qpos],

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import copy
+
 import torch
 
-from np_throw.config import EnvConfig
+from np_throw.envs.config import OBJECT_FIELDS, EnvConfig
 
-OBJECT_FIELDS = ("mass", "width", "height", "mu_s", "mu_k")
+# the config fields the reset distribution draws from, by section.field name
+SAMPLING_RANGES = ("object.width", "object.height", "object.mass", "object.mu_s", "object.mu_k", "target.r",
+                   "target.z", "init.center", "init.half_range")
 
 
 def uniform(lo_hi: list[float], n: int, gen: torch.Generator, dtype: torch.dtype = torch.float64) -> torch.Tensor:
@@ -45,3 +49,23 @@ def sample_joints(cfg: EnvConfig, n: int, gen: torch.Generator) -> torch.Tensor:
     q1 = uniform([c[0] - hr[0], c[0] + hr[0]], n, gen)
     q3 = uniform([c[1] - hr[1], c[1] + hr[1]], n, gen)
     return torch.stack([q1, -(q1 + q3), q3], dim=-1)
+
+
+def range_of(cfg: EnvConfig, name: str) -> list[float]:
+    """The sampling range ``name`` (one of ``SAMPLING_RANGES``) of ``cfg``."""
+    section, field = name.split(".")
+    return list(getattr(getattr(cfg, section), field))
+
+
+def with_ranges(cfg: EnvConfig, ranges: dict[str, list[float]]) -> EnvConfig:
+    """A validated copy of ``cfg`` with the sampling ranges given by name replaced."""
+    unknown = set(ranges) - set(SAMPLING_RANGES)
+    if unknown:
+        raise ValueError(f"unknown sampling ranges {sorted(unknown)} (known: {list(SAMPLING_RANGES)})")
+    out = copy.deepcopy(cfg)
+    for name, values in ranges.items():
+        if len(values) != len(range_of(cfg, name)):
+            raise ValueError(f"{name}: expected {len(range_of(cfg, name))} values, got {values}")
+        section, field = name.split(".")
+        setattr(getattr(out, section), field, [float(v) for v in values])
+    return out.validate()

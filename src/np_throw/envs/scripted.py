@@ -1,6 +1,6 @@
 """Open-loop throws that need no policy: a segment-wise jerk profile plus a braking law.
 
-``THROW_SEGMENTS`` was found by ``scripts/find_throw.py`` (a small cross-entropy search over
+``THROW_SEGMENTS`` was found by ``python -m np_throw.tools.find_throw`` (a small cross-entropy search over
 piecewise-constant normalized jerk, 8 segments of 3 policy steps per joint, scoring clean
 throws: one release, upwards, end-effector below 5 m/s). From the home pose it slides a
 10 cm, 0.5 kg box (mu 0.6) along the tray and releases it once at about 2.5 m/s, landing it

@@ -15,10 +15,7 @@ from dataclasses import dataclass, fields
 
 import torch
 
-from np_throw.config import RewardConfig
-
-PENALTY_TERMS = ("joint_vel", "joint_acc", "jerk")
-
+from np_throw.envs.config import PENALTY_TERMS, REWARD_TERMS, RewardConfig
 
 # ---------------------------------------------------------------- reward terms
 
@@ -72,29 +69,38 @@ def crossing(entered: torch.Tensor, cross_err: torch.Tensor, a: float) -> torch.
     return entered.float() * 2 * success_kernel(cross_err, a)
 
 
-def reward_terms(*, live: torch.Tensor, thrown: torch.Tensor, p_obj: torch.Tensor, v_obj: torch.Tensor,
-                 p_target: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor, j: torch.Tensor,
-                 radius: float, kernel_a: float, entered: torch.Tensor | None = None,
-                 cross_err: torch.Tensor | None = None, crossed_now: torch.Tensor | None = None,
-                 landing_kernel_a: float = 1.0) -> dict[str, torch.Tensor]:
-    """The paper's seven raw terms plus the optional one-time bonuses, keyed as in
-    ``RewardConfig``; each [N]. ``entered``: the object crossed into the basket this step;
-    ``crossed_now``: it crossed the basket height this step, anywhere."""
-    dist = position_error(p_obj, p_target)
-    if entered is None or cross_err is None:
-        entered, cross_err = torch.zeros_like(dist, dtype=torch.bool), torch.zeros_like(dist)
-    if crossed_now is None:
-        crossed_now = torch.zeros_like(dist, dtype=torch.bool)
+@dataclass
+class StepRecord:
+    """What one policy step leaves for the reward terms: tensors [N] or [N, k], at the step's end."""
+
+    live: torch.Tensor  # bool, the episode goes on (not terminated)
+    thrown: torch.Tensor  # bool, the object is off the tray
+    released: torch.Tensor  # bool, the object has left the tray this episode
+    p_obj: torch.Tensor  # [N, 2] m, object x, z
+    v_obj: torch.Tensor  # [N, 2] m/s
+    p_target: torch.Tensor  # [N, 2] m
+    qd: torch.Tensor  # [N, J] rad/s, commanded joint velocity
+    qdd: torch.Tensor  # [N, J] rad/s^2
+    jerk: torch.Tensor  # [N, J] rad/s^3
+    entered: torch.Tensor  # bool, the object crossed into the basket this step
+    crossed_now: torch.Tensor  # bool, it crossed the basket height this step, anywhere
+    cross_err: torch.Tensor  # m, |x_c - r_t| once crossed, else the closest approach
+
+
+def reward_terms(rec: StepRecord, cfg: RewardConfig, radius: float) -> dict[str, torch.Tensor]:
+    """The paper's seven raw terms plus the optional one-time bonuses, keyed as ``REWARD_TERMS``
+    (the weights of ``RewardConfig``); each [N]."""
+    dist = position_error(rec.p_obj, rec.p_target)
     return {
-        "live_thrown": live_thrown(live, thrown),
+        "live_thrown": live_thrown(rec.live, rec.thrown),
         "position_error": dist,
-        "velocity_to_target": velocity_to_target(v_obj, p_obj, p_target),
-        "success": success(dist, radius, kernel_a),
-        "joint_vel": joint_vel(qd, thrown),
-        "joint_acc": joint_acc(qdd),
-        "jerk": jerk(j),
-        "crossing": crossing(entered, cross_err, kernel_a),
-        "landing": crossing(crossed_now, cross_err, landing_kernel_a),
+        "velocity_to_target": velocity_to_target(rec.v_obj, rec.p_obj, rec.p_target),
+        "success": success(dist, radius, cfg.kernel_a),
+        "joint_vel": joint_vel(rec.qd, rec.thrown),
+        "joint_acc": joint_acc(rec.qdd),
+        "jerk": jerk(rec.jerk),
+        "crossing": crossing(rec.entered, rec.cross_err, cfg.kernel_a),
+        "landing": crossing(rec.crossed_now, rec.cross_err, cfg.landing_kernel_a),
     }
 
 
@@ -102,10 +108,12 @@ def total_reward(terms: dict[str, torch.Tensor], cfg: RewardConfig,
                  released: torch.Tensor | None = None) -> torch.Tensor:
     """Weighted sum; the penalties are scaled by the batch mean of the success term, and the
     terms in ``cfg.after_release_only`` count only where ``released`` (bool [N]) is set."""
+    if set(terms) != set(REWARD_TERMS):
+        raise ValueError(f"reward terms {list(terms)} are not REWARD_TERMS {list(REWARD_TERMS)}")
     scale = terms["success"].mean() if cfg.scale_penalties_by_success else torch.ones(())
     total = torch.zeros_like(terms["success"])
     for name, value in terms.items():
-        w = getattr(cfg, name)
+        w = cfg.weight(name)
         if name in cfg.after_release_only:
             if released is None:
                 raise ValueError(f"reward term {name!r} counts only after the release: pass released")

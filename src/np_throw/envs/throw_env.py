@@ -10,9 +10,17 @@ Per step (order of hooks):
    (object on the floor; arm or tray on the stand or floor; numerical failure truncates).
 4. Observations: ``("policy", "object" | "target")`` (the observed estimate and the target;
    the integrator adds q, qd, qdd and last action) and the privileged ``("critic", ...)``.
+
+The physics speaks numpy and the task torch: each step converts the command once on the way
+in and the substep record once on the way out. Code outside the env changes it only through
+its hooks: ``stage_reset`` (the next reset's configurations), ``set_reward`` (reward weights),
+``set_ranges`` (sampling ranges) and ``record_substeps`` (keep every substep for planning).
 """
 
 from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -20,11 +28,56 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from np_throw.config import PLANAR_JOINTS, REWARD_TERMS, EnvConfig, load_env_config
 from np_throw.envs import sampling, task
-from np_throw.envs.physics import BatchSim
-from np_throw.envs.sampling import OBJECT_FIELDS
+from np_throw.envs.config import OBJECT_FIELDS, PLANAR_JOINTS, REWARD_TERMS, EnvConfig, RewardConfig, load_env_config
+from np_throw.envs.physics import BatchSim, SubstepRecord
 from np_throw.envs.transforms import COMMAND_KEY
+
+
+@dataclass
+class Substeps:
+    """A policy step's substep record as torch tensors [N, n_sub, ...] (or [N] where reduced)."""
+
+    obj_xz: torch.Tensor  # m, object x, z
+    obj_vxz: torch.Tensor  # m/s
+    contact: torch.Tensor  # bool, the object on the tray
+    ee_speed: torch.Tensor  # m/s, tray-site speed
+    arm_contact: torch.Tensor  # bool, the object touches the robot other than the tray
+    floor_contact: torch.Tensor  # bool [N], the object touched the floor in this step
+    robot_env_contact: torch.Tensor  # bool [N], arm or tray touched the floor or stand in this step
+
+    @classmethod
+    def of(cls, rec: SubstepRecord, failed: np.ndarray) -> tuple[Substeps, torch.Tensor]:
+        """The record in torch, and ``failed`` (bool [N]); a blown-up simulation's record is not
+        evidence of anything, so its object counts as resting on the tray."""
+        if failed.any():
+            rec.obj_pos[failed] = np.nan_to_num(rec.obj_pos[failed])
+            rec.obj_vel[failed] = 0.0
+            rec.tray_contact[failed] = True
+        t = torch.from_numpy
+        return cls(obj_xz=t(np.ascontiguousarray(rec.obj_pos[..., :2])),
+                   obj_vxz=t(np.ascontiguousarray(rec.obj_vel[..., :2])), contact=t(rec.tray_contact),
+                   ee_speed=t(rec.ee_speed), arm_contact=t(rec.arm_contact),
+                   floor_contact=t(rec.floor_contact.any(1)), robot_env_contact=t(rec.robot_env_contact.any(1))
+                   ), t(failed)
+
+
+@dataclass
+class SubstepLog:
+    """Every substep of the steps run under ``ThrowEnv.record_substeps``: arrays [N, T, ...]."""
+
+    obj_pos: np.ndarray  # object x, z, pitch
+    ee_speed: np.ndarray  # m/s, tray-site speed
+    failed: np.ndarray  # bool [N, steps], the simulation blew up in that step
+    q_ref: np.ndarray  # [N, T, 3] the tracked planar joint command
+
+    @classmethod
+    def join(cls, logs: list[SubstepLog]) -> SubstepLog:
+        """One log of consecutive steps' logs."""
+        return cls(obj_pos=np.concatenate([x.obj_pos for x in logs], 1),
+                   ee_speed=np.concatenate([x.ee_speed for x in logs], 1),
+                   failed=np.stack([x.failed for x in logs], 1), q_ref=np.concatenate([x.q_ref for x in logs], 1))
+
 
 CRITIC_KEYS = {
     "joint_pos": 3, "joint_vel": 3, "ee_pose": 3, "ee_vel": 3, "object_pose_rel": 3,
@@ -74,7 +127,30 @@ class ThrowEnv(EnvBase):
         self._prev_contact = torch.ones(n, dtype=torch.bool)
         self._outcome = task.Outcome.zeros(n, f64)
         self._staged: TensorDict | None = None
+        self._substeps: list[SubstepLog] | None = None
         self._make_specs()
+
+    # ------------------------------------------------------------ hooks
+
+    def set_reward(self, reward: RewardConfig) -> None:
+        """Use the reward weights ``reward`` from the next step on (a training schedule's stage)."""
+        self.cfg = dataclasses.replace(self.cfg, reward=reward.validate())
+
+    def set_ranges(self, ranges: dict[str, list[float]]) -> None:
+        """Draw the next resets from these sampling ranges (``section.field`` names of
+        ``np_throw.envs.sampling.SAMPLING_RANGES``, e.g. ``{"target.r": [1.5, 2.0]}``); the others
+        stay as they are."""
+        self.cfg = sampling.with_ranges(self.cfg, ranges)
+
+    def record_substeps(self, on: bool = True) -> None:
+        """Start (clearing what was kept) or stop keeping every substep's record (``substep_log``)."""
+        self._substeps = [] if on else None
+
+    def substep_log(self) -> SubstepLog:
+        """The substeps kept since ``record_substeps()``, joined over the steps: arrays [N, T, ...]."""
+        if not self._substeps:
+            raise RuntimeError("no substeps recorded: call record_substeps() before stepping")
+        return SubstepLog.join(self._substeps)
 
     def stage_reset(self, *, q0: torch.Tensor | None = None, target: torch.Tensor | None = None,
                     object: torch.Tensor | None = None, object_obs: torch.Tensor | None = None) -> None:
@@ -133,7 +209,7 @@ class ThrowEnv(EnvBase):
             init, self._staged = self._staged, None
         if k:
             self._reset_ids(ids_t, init)
-        obs = self._observation()
+        obs = self._observation(torch.from_numpy(self.sim.on_tray()))
         obs.update(self._done_td(torch.zeros(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool)))
         return obs
 
@@ -203,50 +279,47 @@ class ThrowEnv(EnvBase):
         qd_ref = torch.zeros_like(q_ref)
         q_ref[..., self.active] = cmd[:, :, 0]
         qd_ref[..., self.active] = cmd[:, :, 1]
-        rec, failed_np = self.sim.step(q_ref.numpy(), qd_ref.numpy())
-        failed = torch.from_numpy(failed_np)
-        if failed.any():  # a blown-up simulation's record is not evidence of anything
-            rec.obj_pos[failed_np] = np.nan_to_num(rec.obj_pos[failed_np])
-            rec.obj_vel[failed_np] = 0.0
-            rec.tray_contact[failed_np] = True
-        obj_xz = torch.from_numpy(np.ascontiguousarray(rec.obj_pos[..., :2]))
-        obj_vxz = torch.from_numpy(np.ascontiguousarray(rec.obj_vel[..., :2]))
-        contact = torch.from_numpy(rec.tray_contact)
+        raw, failed_np = self.sim.step(q_ref.numpy(), qd_ref.numpy())
+        if self._substeps is not None:
+            self._substeps.append(SubstepLog(obj_pos=raw.obj_pos.copy(), ee_speed=raw.ee_speed.copy(),
+                                             failed=failed_np.copy(), q_ref=q_ref.numpy().copy()))
+        rec, failed = Substeps.of(raw, failed_np)
         t0 = self._steps.to(torch.float64) * self.n_sub * self.dt
         was_success = self._outcome.success.clone()
         was_crossed = self._outcome.crossed.clone()
         z_cross = torch.maximum(self._target[:, 1], 0.5 * torch.hypot(self._obj_true[:, 1], self._obj_true[:, 2]))
         task.update_outcome(
-            self._outcome, obj_xz=obj_xz, obj_vxz=obj_vxz, contact=contact, prev_xz=self._prev_xz,
-            prev_contact=self._prev_contact, ee_speed=torch.from_numpy(rec.ee_speed), target=self._target,
+            self._outcome, obj_xz=rec.obj_xz, obj_vxz=rec.obj_vxz, contact=rec.contact, prev_xz=self._prev_xz,
+            prev_contact=self._prev_contact, ee_speed=rec.ee_speed, target=self._target,
             z_cross=z_cross, t0=t0, dt=self.dt, radius=self.cfg.task.success_radius,
         )
-        self._prev_xz = obj_xz[:, -1].clone()
-        self._prev_contact = contact[:, -1].clone()
+        self._prev_xz = rec.obj_xz[:, -1].clone()
+        self._prev_contact = rec.contact[:, -1].clone()
         self._steps += 1
-        ground = torch.from_numpy(rec.floor_contact.any(1))
-        robot_hit = torch.from_numpy(rec.robot_env_contact.any(1))
-        arm_hit = torch.from_numpy(rec.arm_contact.any(1)) & ~failed
+        arm_hit = rec.arm_contact.any(1) & ~failed
         self._outcome.arm_hit |= arm_hit
-        terminated = (ground | robot_hit | (arm_hit & self.cfg.task.end_on_arm_contact)) & ~failed
-        thrown = ~contact[:, -1]
+        ended = rec.floor_contact | rec.robot_env_contact | (arm_hit & self.cfg.task.end_on_arm_contact)
+        terminated = ended & ~failed
+        thrown = ~rec.contact[:, -1]
         if not self.cfg.task.thrown_on_arm:
-            thrown &= ~torch.from_numpy(rec.arm_contact[:, -1])
+            thrown &= ~rec.arm_contact[:, -1]
         last = cmd[:, -1]
-        terms = task.reward_terms(
-            live=~terminated, thrown=thrown, p_obj=obj_xz[:, -1], v_obj=obj_vxz[:, -1], p_target=self._target,
-            qd=last[:, 1], qdd=last[:, 2], j=last[:, 3], radius=self.cfg.task.success_radius,
-            kernel_a=self.cfg.reward.kernel_a, entered=self._outcome.success & ~was_success,
-            cross_err=self._outcome.error, crossed_now=self._outcome.crossed & ~was_crossed,
-            landing_kernel_a=self.cfg.reward.landing_kernel_a,
+        step = task.StepRecord(
+            live=~terminated, thrown=thrown, released=self._outcome.released, p_obj=rec.obj_xz[:, -1],
+            v_obj=rec.obj_vxz[:, -1], p_target=self._target, qd=last[:, 1], qdd=last[:, 2], jerk=last[:, 3],
+            entered=self._outcome.success & ~was_success, crossed_now=self._outcome.crossed & ~was_crossed,
+            cross_err=self._outcome.error,
         )
-        reward = task.total_reward(terms, self.cfg.reward, released=self._outcome.released)
+        terms = task.reward_terms(step, self.cfg.reward, self.cfg.task.success_radius)
+        reward = task.total_reward(terms, self.cfg.reward, released=step.released)
+        on_tray = rec.contact[:, -1]
         if failed.any():
             self.num_failures += int(failed.sum())
             ids = failed.nonzero().squeeze(-1)
             self.sim.reset(ids.numpy(), self._hold[ids].numpy())
             reward = torch.where(failed, torch.zeros_like(reward), reward)
-        out = self._observation()
+            on_tray = torch.from_numpy(self.sim.on_tray())
+        out = self._observation(on_tray)
         rt = out.get("reward_terms")
         for k, v in terms.items():
             rt.set(k, torch.nan_to_num(v).to(torch.float32)[:, None].to(self.device))
@@ -264,19 +337,13 @@ class ThrowEnv(EnvBase):
 
     # ------------------------------------------------------------ observation
 
-    def _observation(self) -> TensorDict:
+    def _observation(self, contact: torch.Tensor) -> TensorDict:
+        """Observations of the simulations' current state; ``contact`` (bool [N]): the object is on the tray."""
         sim, n = self.sim, self.num_envs
-        q = torch.from_numpy(sim.arm_q.copy())
-        qd = torch.from_numpy(sim.arm_qd.copy())
-        tray_pos = torch.from_numpy(sim.sensor("tray_pos"))
-        tray_vel = torch.from_numpy(sim.sensor("tray_linvel"))
-        tray_w = torch.from_numpy(sim.sensor("tray_angvel"))[:, 1]
+        q, qd, obj, objv, tray_pos, tray_vel, tray_w, rel, relv = (torch.from_numpy(np.array(v)) for v in (
+            sim.arm_q, sim.arm_qd, sim.obj_pos, sim.obj_vel, sim.sensor("tray_pos"), sim.sensor("tray_linvel"),
+            sim.sensor("tray_angvel")[:, 1], sim.sensor("object_rel_pos"), sim.sensor("object_rel_linvel")))
         pitch = q.sum(-1)
-        obj = torch.from_numpy(sim.obj_pos.copy())
-        objv = torch.from_numpy(sim.obj_vel.copy())
-        rel = torch.from_numpy(sim.sensor("object_rel_pos"))
-        relv = torch.from_numpy(sim.sensor("object_rel_linvel"))
-        contact = torch.from_numpy(sim.on_tray())
         critic = {
             "joint_pos": q,
             "joint_vel": qd,

@@ -8,7 +8,7 @@ critic (asymmetric) also reads the privileged critic keys.
 faster on AMX / AVX512-BF16 CPUs and on CUDA) while the first layer, which
 reads the raw normalized observations, and the output layer stay float32: rounding the inputs
 or the outputs to bfloat16 moves the policy's log-probabilities by several per cent, the inner
-layers by far less (``scripts/bench_update.py`` measures both).
+layers by far less (``python -m np_throw.tools.bench_update`` measures both).
 """
 
 from __future__ import annotations

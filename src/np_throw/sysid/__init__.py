@@ -4,7 +4,7 @@
   ``--simulate`` synthetic "measured" logs in the hardware layout;
 - ``fit``: the paper's actuator identification (stiffness and damping per joint);
 - ``diagnose``: where simulation and measured data disagree, which effect of the library
-  (``np_throw.sysid.effects``) is missing, the augmented model and the gap before and after;
+  (``np_throw.envs.effects``) is missing, the augmented model and the gap before and after;
 - ``diagnose-throws``: the same for the object (friction, restitution, air drag).
 
 See docs/sysid.md.

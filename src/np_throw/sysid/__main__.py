@@ -11,9 +11,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from np_throw.config import PLANAR_JOINTS, Config, ConfigError, PlanConfig, load_config, load_section, to_dict
-from np_throw.robot_log import TRAJECTORY_COLUMNS
+from np_throw.config import ConfigError, load_section
+from np_throw.envs.config import PLANAR_JOINTS
+from np_throw.planning.config import PlanConfig
+from np_throw.sysid.config import SysidRun, load_sysid_run
 from np_throw.sysid.logs import LogError, RobotLog, read_log, write_hardware_log
+from np_throw.ur5e import TRAJECTORY_COLUMNS
 
 
 def parse_inject(items: list[str]) -> list[dict]:
@@ -42,10 +45,10 @@ def _read_logs(paths: list[str]) -> list[RobotLog]:
     return [read_log(f) for f in files]
 
 
-def cmd_excite(args: argparse.Namespace, cfg: Config) -> None:
+def cmd_excite(args: argparse.Namespace, cfg: SysidRun) -> None:
     """Write excitation command streams (and simulated hardware logs)."""
+    from np_throw.envs.effects import parse_effects
     from np_throw.sysid.arm import ArmSim
-    from np_throw.sysid.effects import parse_effects
     from np_throw.sysid.excite import excitation, simulate_logs
 
     out = Path(args.out)
@@ -72,7 +75,7 @@ def cmd_excite(args: argparse.Namespace, cfg: Config) -> None:
               f"{cfg.sysid.synthetic.log_rate:g} Hz to {out / 'logs'}")
 
 
-def cmd_fit(args: argparse.Namespace, cfg: Config) -> None:
+def cmd_fit(args: argparse.Namespace, cfg: SysidRun) -> None:
     """The paper's stiffness / damping identification."""
     from np_throw.sysid.gains import fit_gains, identified_config
 
@@ -84,7 +87,7 @@ def cmd_fit(args: argparse.Namespace, cfg: Config) -> None:
     new = identified_config(cfg, fit)
     with (out / "model.yaml").open("w") as fh:
         fh.write("# Identified actuator model written by np_throw.sysid fit; load with --config\n")
-        yaml.safe_dump(to_dict(new), fh, sort_keys=False)
+        yaml.safe_dump(new.to_dict(), fh, sort_keys=False)
     result = {"stiffness": fit.stiffness, "damping": fit.damping, "joints": list(PLANAR_JOINTS),
               "stiffness_before": list(cfg.env.robot.stiffness), "damping_before": list(cfg.env.robot.damping),
               "gap_before": fit.gap_before.as_dict(), "gap_after": fit.gap_after.as_dict(),
@@ -99,7 +102,7 @@ def cmd_fit(args: argparse.Namespace, cfg: Config) -> None:
     print(f"wrote {out / 'model.yaml'} and {out / 'fit.json'}")
 
 
-def cmd_diagnose(args: argparse.Namespace, cfg: Config) -> None:
+def cmd_diagnose(args: argparse.Namespace, cfg: SysidRun) -> None:
     """Find, name and fix the missing arm effect."""
     from np_throw.sysid.diagnose import diagnose, summary_text, write_outputs
 
@@ -114,7 +117,7 @@ def cmd_diagnose(args: argparse.Namespace, cfg: Config) -> None:
           "fit_joints.png, residuals.png")
 
 
-def cmd_diagnose_throws(args: argparse.Namespace, cfg: Config) -> None:
+def cmd_diagnose_throws(args: argparse.Namespace, cfg: SysidRun) -> None:
     """Find, name and fix the missing object effect."""
     from np_throw.sysid.throws import diagnose_throws, read_throws, throws_summary
 
@@ -157,7 +160,7 @@ def main(argv: list[str] | None = None) -> None:
                        else "CSV of executed throws (see docs/sysid.md)")
     args = ap.parse_args(argv)
     try:
-        cfg = load_config(args.config, [o for o in args.overrides if not o.startswith("plan.")])
+        cfg = load_sysid_run(args.config, [o for o in args.overrides if not o.startswith("plan.")])
         args.plan = load_section(PlanConfig, "plan", args.plan_config,
                                  [o for o in args.overrides if o.startswith("plan.")])
         {"excite": cmd_excite, "fit": cmd_fit, "diagnose": cmd_diagnose,

@@ -3,7 +3,7 @@
 This is the robot half of the throwing model (``np_throw.envs.model`` with
 ``with_object=False``): the same links, PD actuators and torque limits, stepped by
 ``mujoco.batch`` with per-simulation gains, joint friction and payload, and with the
-command effects of ``np_throw.sysid.effects`` applied to the reference first.
+command effects of ``np_throw.envs.effects`` applied to the reference first.
 """
 
 from __future__ import annotations
@@ -12,9 +12,9 @@ import mujoco
 import mujoco.batch  # noqa: F401  (registers mujoco.batch)
 import numpy as np
 
-from np_throw.config import PLANAR_JOINTS, EnvConfig
+from np_throw.envs.config import PLANAR_JOINTS, EnvConfig
+from np_throw.envs.effects import ARM_FIELDS, Effect, ModelParams
 from np_throw.envs.model import build_model
-from np_throw.sysid.effects import ARM_FIELDS, Effect, ModelParams
 
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
 

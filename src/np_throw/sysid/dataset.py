@@ -15,11 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from np_throw.config import PlanConfig
+from np_throw.envs.effects import Effect
+from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim
-from np_throw.sysid.effects import Effect
 from np_throw.sysid.logs import RobotLog
-from np_throw.trajectory import UR_PLANAR, ur_to_planar
+from np_throw.ur5e import UR_PLANAR, ur_to_planar
 
 
 def hermite(t: np.ndarray, q: np.ndarray, qd: np.ndarray, t_new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

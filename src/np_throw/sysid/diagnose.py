@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import copy
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,10 +19,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from np_throw.config import PLANAR_JOINTS, Config, PlanConfig, to_dict
+from np_throw.envs.config import PLANAR_JOINTS
+from np_throw.envs.effects import EFFECTS, effects_to_config, parse_effects
+from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim, EffectList
+from np_throw.sysid.config import SysidRun
 from np_throw.sysid.dataset import Dataset
-from np_throw.sysid.effects import EFFECTS, effects_to_config, parse_effects
 from np_throw.sysid.fitting import Gap, arm_residuals, fit_effect, gap
 from np_throw.sysid.logs import RobotLog
 from np_throw.sysid.naming import Problem, Round, name_effects, named_lines
@@ -56,7 +57,7 @@ def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
     return sorted(order[n_test:].tolist()), sorted(order[:n_test].tolist())
 
 
-def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True, plan: PlanConfig | None = None) -> Diagnosis:
+def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: PlanConfig | None = None) -> Diagnosis:
     """Run the rounds of naming on ``logs`` with the arm model of ``cfg.env`` (UR joints
     mapped by ``plan``)."""
     sc = cfg.sysid
@@ -81,9 +82,9 @@ def diagnose(logs: list[RobotLog], cfg: Config, progress: bool = True, plan: Pla
                      sims={"ds": ds, "before": (qb_all, qdb_all), "after": (qa_all, qda_all), "test": te_idx})
 
 
-def augmented_config(cfg: Config, d: Diagnosis) -> dict:
+def augmented_config(cfg: SysidRun, d: Diagnosis) -> dict:
     """The config dict of the augmented model (``model.yaml``): ``cfg`` with the found effects."""
-    data = to_dict(copy.deepcopy(cfg))
+    data = cfg.to_dict()
     data["env"]["robot"]["effects"] = effects_to_config(d.base + d.found, len(PLANAR_JOINTS))
     return data
 
@@ -118,7 +119,7 @@ def summary_text(rep: dict) -> str:
         f"{b['vel_rms_rad_s']:.2e} -> {a['vel_rms_rad_s']:.2e} rad/s ({100 * rep['gap_reduction']:.0f} % smaller)"])
 
 
-def write_outputs(d: Diagnosis, cfg: Config, out: str | Path) -> dict:
+def write_outputs(d: Diagnosis, cfg: SysidRun, out: str | Path) -> dict:
     """Write model.yaml, report.json and the plots into ``out``; return the report."""
     from np_throw.sysid.plots import plot_fit, plot_residuals
 

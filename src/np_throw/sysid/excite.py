@@ -19,11 +19,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from np_throw.config import EnvConfig, ExciteConfig, PlanConfig, SyntheticConfig
+from np_throw.envs.config import EnvConfig
+from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim, EffectList
+from np_throw.sysid.config import ExciteConfig, SyntheticConfig
 from np_throw.sysid.dataset import hermite
 from np_throw.sysid.logs import RobotLog
-from np_throw.trajectory import planar_to_ur, rates_to_ur
+from np_throw.ur5e import planar_to_ur, rates_to_ur
 
 MAX_DRAWS = 50  # attempts per trajectory to avoid touching the stand or floor
 

@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from np_throw.config import SysidConfig
+from np_throw.envs.effects import Effect, Param
 from np_throw.sysid.arm import ArmSim, EffectList
+from np_throw.sysid.config import SysidConfig
 from np_throw.sysid.dataset import Dataset
-from np_throw.sysid.effects import Effect, Param
 
 Z95 = 1.96
 

@@ -13,10 +13,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from np_throw.config import PLANAR_JOINTS, Config, PlanConfig
+from np_throw.envs.config import PLANAR_JOINTS
+from np_throw.envs.effects import ServoGains, parse_effects
+from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim
+from np_throw.sysid.config import SysidRun
 from np_throw.sysid.dataset import Dataset
-from np_throw.sysid.effects import ServoGains, parse_effects
 from np_throw.sysid.fitting import Gap, gap, levenberg_marquardt, residuals
 from np_throw.sysid.logs import RobotLog
 
@@ -33,7 +35,7 @@ class GainFit:
     final_cost: float
 
 
-def fit_gains(logs: list[RobotLog], cfg: Config, plan: PlanConfig | None = None) -> GainFit:
+def fit_gains(logs: list[RobotLog], cfg: SysidRun, plan: PlanConfig | None = None) -> GainFit:
     """Identify per-joint stiffness and damping of ``cfg.env.robot`` on ``logs``."""
     sc = cfg.sysid
     sim = ArmSim(cfg.env)
@@ -57,7 +59,7 @@ def fit_gains(logs: list[RobotLog], cfg: Config, plan: PlanConfig | None = None)
     return GainFit(kp, kd, before, after, float(costs.min()), float(r @ r))
 
 
-def identified_config(cfg: Config, fit: GainFit) -> Config:
+def identified_config(cfg: SysidRun, fit: GainFit) -> SysidRun:
     """``cfg`` with the identified gains."""
     out = copy.deepcopy(cfg)
     out.env.robot.stiffness = [float(v) for v in fit.stiffness]

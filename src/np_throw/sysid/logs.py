@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from np_throw.robot_log import N_UR, ROBOT_LOG_COLUMNS
+from np_throw.ur5e import N_UR, ROBOT_LOG_COLUMNS
 
 HARDWARE_HEADER = ("Time", "gtPos", "gtVel", "cmdPos", "cmdVel", "cmdJerk")
 

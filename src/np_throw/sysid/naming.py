@@ -17,9 +17,9 @@ from typing import Any, Protocol
 import numpy as np
 from tqdm import tqdm
 
-from np_throw.config import SysidConfig
+from np_throw.envs.effects import Effect
 from np_throw.sysid.arm import EffectList
-from np_throw.sysid.effects import Effect
+from np_throw.sysid.config import SysidConfig
 from np_throw.sysid.fitting import Fit, bic
 
 

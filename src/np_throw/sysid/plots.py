@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from np_throw.config import PLANAR_JOINTS  # noqa: E402
+from np_throw.envs.config import PLANAR_JOINTS  # noqa: E402
 from np_throw.sysid.dataset import Dataset  # noqa: E402
 from np_throw.sysid.where import conditions  # noqa: E402
 

@@ -16,7 +16,6 @@ corrections in ``model.yaml`` (``env.object.mu_k_scale`` and friends), which the
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import json
 from dataclasses import dataclass
@@ -30,15 +29,17 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import yaml  # noqa: E402
 
-from np_throw.config import Config, EnvConfig, PlanConfig, to_dict  # noqa: E402
+from np_throw.envs.config import EnvConfig  # noqa: E402
+from np_throw.envs.effects import Effect, Param  # noqa: E402
 from np_throw.envs.physics import BatchSim  # noqa: E402
+from np_throw.planning.config import PlanConfig  # noqa: E402
+from np_throw.sysid.config import SysidRun  # noqa: E402
 from np_throw.sysid.dataset import hermite  # noqa: E402
 from np_throw.sysid.diagnose import split  # noqa: E402
-from np_throw.sysid.effects import Effect, Param  # noqa: E402
 from np_throw.sysid.fitting import fit_effect, split_columns  # noqa: E402
 from np_throw.sysid.logs import LogError  # noqa: E402
 from np_throw.sysid.naming import Problem, name_effects, named_lines  # noqa: E402
-from np_throw.trajectory import UR_PLANAR, read_trajectory, ur_to_planar  # noqa: E402
+from np_throw.ur5e import UR_PLANAR, read_trajectory, ur_to_planar  # noqa: E402
 
 THROW_COLUMNS = ["trajectory", "width", "height", "mass", "mu_s", "mu_k", "crossing_z", "crossing_x"]
 OBJECT_FIELDS = ("width", "height", "mass", "mu_s", "mu_k")
@@ -233,7 +234,7 @@ def _residuals(sim: ThrowSim, free: list[Effect], x: np.ndarray) -> np.ndarray:
     return ((sim.crossing(effects, num) - sim.x_meas[None]) / POS_SCALE).T
 
 
-def diagnose_throws(throws: list[Throw], cfg: Config, out: str | Path, progress: bool = True) -> dict:
+def diagnose_throws(throws: list[Throw], cfg: SysidRun, out: str | Path, progress: bool = True) -> dict:
     """Name the missing object effect, write model.yaml, report.json and throws.png; return the report."""
     sc = dataclasses.replace(cfg.sysid, scan_points=cfg.sysid.throw_scan_points)
     tr_idx, te_idx = split(len(throws), sc.holdout, sc.seed)
@@ -266,7 +267,7 @@ def diagnose_throws(throws: list[Throw], cfg: Config, out: str | Path, progress:
     }
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    data = to_dict(copy.deepcopy(cfg))
+    data = cfg.to_dict()
     for e, p in found:
         data["env"]["object"][e.field] = float(p[0])
     with (out / "model.yaml").open("w") as fh:
@@ -332,7 +333,7 @@ def synthetic_throws(cfg: EnvConfig, n: int, seed: int, truth: list[tuple[Object
     import torch
 
     from np_throw.envs.scripted import SEGMENT_STEPS, THROW_SEGMENTS
-    from np_throw.trajectory import upsample
+    from np_throw.planning.trajectory import upsample
 
     rng = np.random.default_rng(seed)
     plan = plan or PlanConfig()

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from np_throw.config import PLANAR_JOINTS, SysidConfig
+from np_throw.envs.config import PLANAR_JOINTS
+from np_throw.sysid.config import SysidConfig
 from np_throw.sysid.dataset import Dataset
 
 REVERSAL_WINDOW = 0.1  # s: a sample is "near a reversal" when the commanded velocity of its

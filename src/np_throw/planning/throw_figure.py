@@ -16,8 +16,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from np_throw.robot_log import UR_JOINTS  # noqa: E402
-from np_throw.trajectory import UR_PLANAR, ur_to_planar  # noqa: E402
+from np_throw.ur5e import (  # noqa: E402
+    UR_JOINTS,  # noqa: E402
+    UR_PLANAR,
+    ur_to_planar,
+)
 
 
 def plot_throw(result: Any, path: str | Path) -> Path:
@@ -54,7 +57,7 @@ def plot_throw(result: Any, path: str | Path) -> Path:
     sx, _ = env.robot.stand_size
     ax.add_patch(plt.Rectangle((-sx / 2, 0), sx, env.robot.stand_height, color="0.4", label="stand"))
     ax.axhline(0.0, color="0.2", lw=1)
-    from np_throw.geometry import ThrowGeometry
+    from np_throw.planning.geometry import ThrowGeometry
 
     tray = ThrowGeometry(env, []).tray_position(ur_to_planar(tr.q, plan))
     ax.plot(tray[:, 0], tray[:, 2], color="tab:green", lw=1, label="tray")

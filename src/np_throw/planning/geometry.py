@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from np_throw.config import EnvConfig
+from np_throw.envs.config import EnvConfig
 from np_throw.envs.model import ModelIndex, build_model, object_aabb, object_geom_size
 
 ENV_GEOMS = ("stand", "floor")

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from np_throw.envs.sampling import OBJECT_FIELDS
+from np_throw.envs.config import OBJECT_FIELDS
 
 SPEC_KEYS = {"m": "mass", "w": "width", "h": "height", "mu_s": "mu_s", "mu_k": "mu_k"}
 

@@ -1,4 +1,4 @@
-"""The PPO update in float32 against bfloat16 inner layers: ``python scripts/bench_update.py``.
+"""The PPO update in float32 against bfloat16 inner layers: ``python -m np_throw.tools.bench_update``.
 
 Collects one batch of a config (``--checkpoint`` to collect with a trained policy, whose
 action distribution is sharper and so more sensitive to rounding), then on that batch:
@@ -24,8 +24,8 @@ from pathlib import Path
 
 import torch
 
-from np_throw.config import load_config
 from np_throw.train import Trainer
+from np_throw.train_config import load_config
 
 DTYPES = ("float32", "bfloat16")
 

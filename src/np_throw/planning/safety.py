@@ -13,10 +13,9 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from np_throw.config import SafetyConfig
-from np_throw.geometry import ClearanceTrace
-from np_throw.robot_log import UR_JOINTS
-from np_throw.trajectory import Trajectory
+from np_throw.planning.config import SafetyConfig
+from np_throw.planning.geometry import ClearanceTrace
+from np_throw.ur5e import UR_JOINTS, Trajectory
 
 LIMITS = ("joint_position", "joint_velocity", "joint_acceleration", "ee_speed", "clearance", "success")
 UNITS = {"joint_position": "rad", "joint_velocity": "rad/s", "joint_acceleration": "rad/s^2", "ee_speed": "m/s",
@@ -111,7 +110,7 @@ def gate(traj: Trajectory, safety: SafetyConfig, *, ee_speeds: dict[str, tuple[n
     """Every violation of ``traj`` and its predicted throw; empty means export is allowed.
 
     ee_speeds: source name -> (time [T], speed [T]) (e.g. the commanded stream and the
-    simulation); clearance: the trace of :meth:`~np_throw.geometry.ThrowGeometry.clearance`.
+    simulation); clearance: the trace of :meth:`~np_throw.planning.geometry.ThrowGeometry.clearance`.
     """
     out = check_joints(traj, safety)
     for source, (t, v) in ee_speeds.items():

@@ -10,9 +10,7 @@ Loads a run's checkpoint into a Trainer (the run's own config), collects one bat
 
 ::
 
-    python scripts/kl_sources.py runs/NAME runs/NAME/snapshots/iter_0480.pt train.rescore_actions=true
-
-The table behind docs/training.md's "Run 30".
+    python -m np_throw.tools.kl_sources runs/NAME runs/NAME/snapshots/iter_0480.pt train.rescore_actions=true
 """
 
 from __future__ import annotations
@@ -23,8 +21,8 @@ from pathlib import Path
 
 import torch
 
-from np_throw.config import load_config
 from np_throw.train import Trainer
+from np_throw.train_config import load_config
 
 
 def main(argv: list[str] | None = None) -> None:

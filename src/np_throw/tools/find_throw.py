@@ -1,19 +1,19 @@
 """Cross-entropy search for open-loop throwing profiles (see np_throw.envs.scripted).
 
-    python scripts/find_throw.py --iters 8 --pop 256
-    python scripts/find_throw.py --segments 8 --pop 512 --iters 12 --q0 0 1.571 -1.571 --target-z 0.25
-    python scripts/find_throw.py --configs 128 --pop 64 --iters 12 --segments 12 --out runs/reach.csv \\
+    python -m np_throw.tools.find_throw --iters 8 --pop 256
+    python -m np_throw.tools.find_throw --segments 8 --pop 512 --iters 12 --q0 0 1.571 -1.571 --target-z 0.25
+    python -m np_throw.tools.find_throw --configs 128 --pop 64 --iters 12 --segments 12 --out runs/reach.csv \\
         target.r=[2.5,3.5]
 
 Single mode (no ``--configs``): maximizes how far a box (default 10 cm, 0.5 kg, mu 0.6)
 thrown from ``--q0`` (default the home pose) crosses the elevation ``--target-z``, minus 1.5 m
 for a throw that is not clean (more than one release, or released downwards;
 ``--allow-unclean`` drops this) and 2 m per m/s of end-effector speed above 5 m/s. The first
-form found ``THROW_SEGMENTS``; the second is the reach check of docs/training.md (how far the
-simulated robot can throw at all from a given start).
+form found ``THROW_SEGMENTS``; the second is a reach check (how far the simulated robot can
+throw at all from a given start).
 
 Per-configuration mode (``--configs N``): N configurations drawn from the env's sampling
-ranges (Table I; ``key=value`` env overrides narrow them, e.g. to far targets), one search
+ranges (Table I; ``env.key=value`` overrides narrow them, e.g. to far targets), one search
 each, all in one batched env (N x pop simulations). Each minimizes the crossing error
 |x_c - r_t| (5 m for a throw that never crosses its elevation or ends early; hops allowed),
 plus the same end-effector speed penalty, and counts as a success as the env judges one.
@@ -36,11 +36,11 @@ import pandas as pd
 import torch
 from torchrl.envs import TransformedEnv
 
-from np_throw.config import load_env_config
 from np_throw.envs import make_env
-from np_throw.envs.sampling import OBJECT_FIELDS, sample_joints, sample_objects, sample_targets
+from np_throw.envs.config import OBJECT_FIELDS, load_env_config
+from np_throw.envs.sampling import sample_joints, sample_objects, sample_targets
 from np_throw.envs.scripted import BRAKE_STEPS, SEGMENT_STEPS, run_profile
-from np_throw.evaluate import config_init
+from np_throw.rollout import config_init
 
 UNCLEAN_PENALTY = 1.5  # m, for a throw that hops or leaves the tray downwards
 SPEED_LIMIT = 5.0  # m/s, end-effector speed above which a throw is penalized
@@ -143,7 +143,7 @@ def search_configs(args: argparse.Namespace, gen: torch.Generator) -> None:
         raise SystemExit("--configs needs --out (the CSV of configurations and results)")
     table = sample_configs(args.overrides, args.configs, args.seed)
     m = len(table)
-    overrides = list(args.overrides) + ([] if args.timestep is None else [f"sim.timestep={args.timestep}"])
+    overrides = list(args.overrides) + ([] if args.timestep is None else [f"env.sim.timestep={args.timestep}"])
     env = make_env(num_envs=m * args.pop, normalize=False, overrides=overrides)
 
     def label(score: torch.Tensor, extra: dict[str, torch.Tensor]) -> str:
@@ -196,7 +196,7 @@ def main() -> None:
     if args.overrides:
         raise SystemExit("env overrides need --configs")
     env = make_env(num_envs=args.pop, normalize=False,
-                   overrides=None if args.timestep is None else [f"sim.timestep={args.timestep}"])
+                   overrides=None if args.timestep is None else [f"env.sim.timestep={args.timestep}"])
     best, _, extra = cem(lambda s: crossing_distance(env, s, args), 1, args.pop, args.segments, args.iters, g,
                          label=lambda sc, ex: f"best score {float(sc[0]):.2f} (crossing {float(ex['x'][0]):.2f} m)")
     print("best crossing distance", round(float(extra["x"][0]), 3))

@@ -1,7 +1,7 @@
 """Behaviour-clone searched open-loop throws into a trained policy:
-``python scripts/clone_throws.py --checkpoint CK --demos F.csv --out CLONED.pt``.
+``python -m np_throw.tools.clone_throws --checkpoint CK --demos F.csv --out CLONED.pt``.
 
-``--demos`` is a CSV from ``scripts/find_throw.py --configs N --out F.csv`` (configurations,
+``--demos`` is a CSV from ``np_throw.tools.find_throw --configs N --out F.csv`` (configurations,
 the search's success and its best profile ``seg<k>_j<j>``). The profiles that succeeded are
 rolled open loop through the checkpoint's env stack (observation normalization frozen at its
 statistics), recording what the policy would observe at each step and the action taken
@@ -25,7 +25,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from np_throw.envs import POLICY_KEYS
 from np_throw.envs.scripted import BRAKE_STEPS, SEGMENT_STEPS, run_profile
-from np_throw.evaluate import Policy, config_init, read_configs
+from np_throw.rollout import Policy, config_init, read_configs
 
 
 def inputs(td) -> list[torch.Tensor]:

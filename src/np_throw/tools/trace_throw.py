@@ -1,13 +1,12 @@
-"""One deterministic throw of a checkpoint, step by step: ``python scripts/trace_throw.py``.
+"""One deterministic throw of a checkpoint, step by step: ``python -m np_throw.tools.trace_throw``.
 
-    python scripts/trace_throw.py --checkpoint checkpoints/cpu_seed0.pt --target 3.0 0.25
+    python -m np_throw.tools.trace_throw --checkpoint checkpoints/cpu_seed0.pt --target 3.0 0.25
 
 Prints, per 20 Hz policy step, the action, the commanded joint velocities, the tray pitch,
 the tray's and the object's world velocity (x, z and speed), their positions, whether the
 object is on the tray and the number of releases so far: raw simulator values, not the
-normalized observations. It is how docs/training.md found that the run-3 policy flicks the
-tray upwards and lets the object slide off (released at about 2.6 m/s while the tray moves at
-3.4 m/s, mostly vertically), which is why its far throws fall short.
+normalized observations: what a throw does, e.g. whether the object slides off a tray that
+flicks upwards or leaves it at the top of a swing.
 """
 
 from __future__ import annotations
@@ -18,7 +17,7 @@ import numpy as np
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from np_throw.evaluate import Policy
+from np_throw.rollout import Policy
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
-# An easy sub-distribution for the learning test (tests/test_learning.py): one object (a 10 cm,
-# 0.5 kg box with mu 0.6 / 0.5), near low targets, small start range, 500 Hz physics, small
-# networks, 256 envs. Everything else as paper.yaml; the one-time basket bonus is on.
+# An easy sub-distribution that trains in minutes: one object (a 10 cm, 0.5 kg box with mu 0.6 / 0.5),
+# near low targets, a small start range, 500 Hz physics, small networks, 256 envs, the basket bonus.
+# The learning test (tests/test_learning.py) and the start of train.curriculum.
 env:
   sim:
     timestep: 0.002
@@ -19,10 +19,8 @@ env:
     crossing: 300.0
 train:
   num_envs: 256
-  horizon: 64
   total_frames: 1048576
   actor_hidden: [64, 64]
   critic_hidden: [64, 64]
   minibatch_size: 4096
-  lr: 0.001
   lr_max: 0.003

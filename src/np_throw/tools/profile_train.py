@@ -1,4 +1,4 @@
-"""Where one PPO iteration's time goes on this machine: ``python scripts/profile_train.py``.
+"""Where one PPO iteration's time goes on this machine: ``python -m np_throw.tools.profile_train``.
 
 Runs ``--iterations`` iterations of a config under cProfile and prints seconds and shares for
 physics (``mujoco.batch`` rollouts), ThrowEnv's Python around them, the transforms and TorchRL
@@ -16,8 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from np_throw.config import load_config
 from np_throw.train import Trainer
+from np_throw.train_config import load_config
 
 
 def cumulative(stats: pstats.Stats, file_part: str, func: str) -> float:

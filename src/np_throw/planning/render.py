@@ -18,7 +18,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from np_throw.trajectory import ur_to_planar
+from np_throw.ur5e import ur_to_planar
 
 BACKENDS = ("egl", "osmesa")
 INSTALL_HINT = ("install an offscreen OpenGL driver: apt-get install libegl1 libgl1-mesa-dri (EGL) or "
@@ -57,7 +57,7 @@ def _add_box(scene: mujoco.MjvScene, pos: list[float], half: list[float], rgba: 
 
 def frames(result: Any, fps: float = 30.0, width: int = 640, height: int = 360) -> list[np.ndarray]:
     """RGB frames [H, W, 3] of ``result.best`` (a :class:`~np_throw.plan.PlanResult`) at ``fps``."""
-    from np_throw.geometry import ThrowGeometry
+    from np_throw.planning.geometry import ThrowGeometry
 
     c, plan, env = result.best, result.plan_cfg, result.env_cfg
     geom = ThrowGeometry(env, [])

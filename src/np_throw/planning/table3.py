@@ -1,6 +1,6 @@
 """The paper's real-world evaluation (Table III) in simulation: ``python -m np_throw.evaluate --table3 --out DIR``.
 
-The five objects of :data:`np_throw.objects.PRESETS` at the paper's twelve targets
+The five objects of :data:`np_throw.planning.objects.PRESETS` at the paper's twelve targets
 (200/250/300/350 cm x 15/105/185 cm), ``plan.candidates`` (64) random level-tray initial
 configurations each, planned as ``python -m np_throw.plan`` does (same safety gate). Per
 cell: the share of the 64 that the simulation predicts to succeed, the share that also pass
@@ -22,11 +22,11 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from np_throw.config import PlanConfig
-from np_throw.evaluate import Policy
-from np_throw.geometry import ThrowGeometry
-from np_throw.objects import PRESETS
-from np_throw.plan import assess, policy_overrides, simulate
+from np_throw.planning.config import PlanConfig
+from np_throw.planning.geometry import ThrowGeometry
+from np_throw.planning.objects import PRESETS
+from np_throw.planning.plan import assess, policy_overrides, simulate
+from np_throw.rollout import Policy
 
 OBJECTS = ("tissue_box", "wood_block", "chips_can", "bottle", "large_box")  # the paper's #1..#5
 TARGETS = [(r, z) for r in (2.0, 2.5, 3.0, 3.5) for z in (0.15, 1.05, 1.85)]  # m

@@ -43,7 +43,7 @@ def main() -> None:
     p.add_argument("--timestep", type=float, default=0.002)
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args()
-    env = make_env(num_envs=args.num, normalize=False, overrides=[f"sim.timestep={args.timestep}"])
+    env = make_env(num_envs=args.num, normalize=False, overrides=[f"env.sim.timestep={args.timestep}"])
     q0 = args.q0 if args.q0 is not None else env.base_env.cfg.robot.home
     init = {"q0": torch.tensor(q0, dtype=torch.float64), "target": torch.tensor([3.0, args.target_z]),
             "object": torch.tensor(args.object)}

@@ -1,6 +1,6 @@
 """Physics timestep convergence study.
 
-    python scripts/timestep_study.py --throws 128 --out docs/timestep_study.json
+    python -m np_throw.tools.timestep_study --throws 128 --out docs/timestep_study.json
 
 Random throws (the scripted profile of ``np_throw.envs.scripted`` with each segment's jerk
 perturbed by U(-0.1, 0.1), Table I objects and initial joints, a target elevation from
@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from np_throw.config import load_env_config
 from np_throw.envs import make_env, sampling
+from np_throw.envs.config import load_env_config
 from np_throw.envs.scripted import THROW_SEGMENTS, run_profile
 
 CANDIDATES = (1 / 120, 1 / 240, 1 / 360, 1 / 500, 1 / 600, 1 / 1000)
@@ -50,7 +50,7 @@ def throw_set(n: int, seed: int) -> dict[str, torch.Tensor]:
 def simulate(dt: float, throws: dict[str, torch.Tensor], steps: int) -> dict[str, np.ndarray]:
     """Release velocity, crossing point and flags of every throw at timestep dt."""
     n = throws["segments"].shape[0]
-    env = make_env(num_envs=n, normalize=False, overrides=[f"sim.timestep={dt!r}"])
+    env = make_env(num_envs=n, normalize=False, overrides=[f"env.sim.timestep={dt!r}"])
     t = time.perf_counter()
     out = run_profile(env, throws["segments"], steps, q0=throws["q0"], target=throws["target"],
                       object=throws["object"])["outcome"]

@@ -5,10 +5,9 @@ deterministic policy on one fixed set of configurations (default: the run's own
 ``eval_configs.csv``, so each iteration is judged on the same throws) and reports, per
 iteration and target-distance band, the success rate and the median release time. The
 switch from the flick (release at ~0.5 s whatever the distance) to the wind-up throw
-(later release the farther the target) of docs/training.md shows as release times that
-spread apart by band::
+(later release the farther the target) shows as release times that spread apart by band::
 
-    python scripts/snapshot_study.py runs/NAME env.sim.timestep=0.001
+    python -m np_throw.tools.snapshot_study runs/NAME env.sim.timestep=0.001
 
 writes ``runs/NAME/snapshot_study.csv`` and ``runs/NAME/snapshot_study.png``.
 """
