@@ -15,11 +15,12 @@ from np_throw.envs.config import load_env_config
 from np_throw.envs.effects import EFFECTS, get_effect, parse_effects
 from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim
+from np_throw.sysid.config import SysidRun, load_sysid_run
 from np_throw.sysid.diagnose import diagnose, report
 from np_throw.sysid.excite import excitation, simulate_logs
 from np_throw.sysid.gains import fit_gains
 from np_throw.sysid.logs import HARDWARE_HEADER, LogError, read_log, write_hardware_log
-from np_throw.train_config import Config, load_config
+from np_throw.train_config import load_config
 from np_throw.ur5e import write_robot_log
 
 # test settings: the env's 1 kHz physics (at 2 ms MuJoCo's dry friction chatters against the stiff
@@ -41,8 +42,8 @@ HIDDEN = {
 
 
 @pytest.fixture(scope="module")
-def setup() -> tuple[Config, ArmSim, list]:
-    cfg = load_config(None, OVERRIDES)
+def setup() -> tuple[SysidRun, ArmSim, list]:
+    cfg = load_sysid_run(None, OVERRIDES)
     sim = ArmSim(cfg.env)
     return cfg, sim, excitation(cfg.env, cfg.sysid.excite, sim)
 
@@ -121,7 +122,7 @@ def test_two_stacked_effects_are_found_in_two_rounds(setup) -> None:
 
 def test_fit_recovers_actuator_gains(setup) -> None:
     cfg, _, streams = setup
-    truth = load_config(None, OVERRIDES)
+    truth = load_sysid_run(None, OVERRIDES)
     rng = np.random.default_rng(3)
     kp_scale, kd_scale = rng.uniform(0.6, 1.6, 3), rng.uniform(0.6, 1.6, 3)
     truth.env.robot.stiffness = list(np.asarray(cfg.env.robot.stiffness) * kp_scale)
@@ -280,7 +281,7 @@ def write_throw_set(tmp_path: Path, n: int, seed: int, truth: list) -> Path:
     from np_throw.sysid.throws import synthetic_throws, write_throws
     from np_throw.ur5e import write_trajectory
 
-    cfg = load_config(None)
+    cfg = load_sysid_run(None)
     throws, trajs = synthetic_throws(cfg.env, n, seed, truth)
     files = []
     for i, tr in enumerate(trajs):
@@ -312,7 +313,7 @@ def test_diagnose_throws_control_and_bad_files(tmp_path: Path) -> None:
     from np_throw.sysid.throws import diagnose_throws, read_throws
 
     path = write_throw_set(tmp_path, 10, 6, [])
-    rep = diagnose_throws(read_throws(path), load_config(None, ["sysid.throw_scan_points=9"]), tmp_path / "o",
+    rep = diagnose_throws(read_throws(path), load_sysid_run(None, ["sysid.throw_scan_points=9"]), tmp_path / "o",
                           progress=False)
     assert rep["effect"] is None
     import pandas as pd

@@ -102,7 +102,7 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", type=Path, required=True)
     p.add_argument("--table3", action="store_true",
-                   help="the paper's real-world table in simulation (np_throw.planning.table3); env.* / plan.* overrides")
+                   help="the paper's Table III in simulation (np_throw.planning.table3); env.*, plan.* overrides")
     p.add_argument("--num-configs", type=int, default=4096)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=None)

@@ -1,0 +1,52 @@
+"""RunningNorm: observation normalization with statistics over the whole run.
+
+torchrl's VecNormV2 keeps moving averages of each feature and of its square and normalizes
+with ``var = E[x^2] - E[x]^2``. Two things in it matter for training here:
+
+- with ``reduce_batch_dims=True`` each step weighs ``1 - decay**numel`` (numel = envs x feature
+  width): at torchrl's default decay 0.9999 and 1024 envs the statistics cover the last ~4
+  steps and swing with the phase of the episodes in flight;
+- at ``decay=1.0`` (count-based, every step since the start weighs the same) the subtraction
+  rounds below zero for a feature that never varies, and the normalized value is NaN.
+
+RunningNorm is VecNormV2 with the stored ``E[x^2]`` kept at or above ``E[x]^2`` (true of any
+average with non-negative weights, so only rounding is undone), which makes ``decay=1.0``
+usable: the running mean and variance of everything seen so far, as in SB3's VecNormalize
+or rsl_rl's empirical normalization. A decay below 1 behaves as VecNormV2.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import OrderedDict
+
+from tensordict import TensorDictBase
+from torchrl.envs.transforms import VecNormV2
+
+
+class RunningNorm(VecNormV2):
+    """VecNormV2 whose variance never goes negative, so that ``decay=1.0`` (whole run) works."""
+
+    def _clamp_variance(self) -> None:
+        """Raise the stored second moment of each feature to at least its squared mean."""
+        if self._loc is None:  # not attached to an env yet
+            return
+        for key in self._loc.keys(True, True):
+            v = self._var.get(key)
+            v.copy_(v.maximum(self._loc.get(key).pow(2)))
+
+    def set_container(self, container: object) -> None:
+        """Attach to the env, without torchrl's notice that batched envs are experimental: the
+        batched ThrowEnv is what this class is for, and the tests cover it."""
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Support of .* for containers with non-empty batch-size")
+            super().set_container(container)
+
+    def _stateful_update(self, data: TensorDictBase) -> None:
+        super()._stateful_update(data)
+        self._clamp_variance()
+
+    def set_extra_state(self, state: OrderedDict) -> None:
+        """Load statistics (also a VecNormV2's) and clamp their variance."""
+        super().set_extra_state(state)
+        self._clamp_variance()

@@ -1,0 +1,408 @@
+"""ThrowEnv: the batched throwing simulation as a TorchRL ``EnvBase``.
+
+Per step (order of hooks):
+1. ``"command"`` [N, n_sub, 4, J] (q, qd, qdd, jerk per substep for the active joints, from
+   :class:`~np_throw.envs.transforms.JerkIntegrator`) is expanded to all planar joints;
+   inactive joints hold their initial angle.
+2. :class:`~np_throw.envs.physics.BatchSim` tracks it with the PD actuators for n_sub
+   physics steps, switching the object's friction between mu_s and mu_k on slip.
+3. Task functions update the episode outcome, the reward terms and the termination
+   (object on the floor; arm or tray on the stand or floor; numerical failure truncates).
+4. Observations: ``("policy", "object" | "target")`` (the observed estimate and the target;
+   the integrator adds q, qd, qdd and last action) and the privileged ``("critic", ...)``.
+
+The physics speaks numpy and the task torch: each step converts the command once on the way
+in and the substep record once on the way out. Code outside the env changes it only through
+its hooks: ``stage_reset`` (the next reset's configurations), ``set_reward`` (reward weights),
+``set_ranges`` (sampling ranges) and ``record_substeps`` (keep every substep for planning).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Binary, Bounded, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from np_throw.envs import sampling, task
+from np_throw.envs.config import OBJECT_FIELDS, PLANAR_JOINTS, REWARD_TERMS, EnvConfig, RewardConfig, load_env_config
+from np_throw.envs.physics import BatchSim, SubstepRecord
+from np_throw.envs.transforms import COMMAND_KEY
+
+
+@dataclass
+class Substeps:
+    """A policy step's substep record as torch tensors [N, n_sub, ...] (or [N] where reduced)."""
+
+    obj_xz: torch.Tensor  # m, object x, z
+    obj_vxz: torch.Tensor  # m/s
+    contact: torch.Tensor  # bool, the object on the tray
+    ee_speed: torch.Tensor  # m/s, tray-site speed
+    arm_contact: torch.Tensor  # bool, the object touches the robot other than the tray
+    floor_contact: torch.Tensor  # bool [N], the object touched the floor in this step
+    robot_env_contact: torch.Tensor  # bool [N], arm or tray touched the floor or stand in this step
+
+    @classmethod
+    def of(cls, rec: SubstepRecord, failed: np.ndarray) -> tuple[Substeps, torch.Tensor]:
+        """The record in torch, and ``failed`` (bool [N]); a blown-up simulation's record is not
+        evidence of anything, so its object counts as resting on the tray."""
+        if failed.any():
+            rec.obj_pos[failed] = np.nan_to_num(rec.obj_pos[failed])
+            rec.obj_vel[failed] = 0.0
+            rec.tray_contact[failed] = True
+        t = torch.from_numpy
+        return cls(obj_xz=t(np.ascontiguousarray(rec.obj_pos[..., :2])),
+                   obj_vxz=t(np.ascontiguousarray(rec.obj_vel[..., :2])), contact=t(rec.tray_contact),
+                   ee_speed=t(rec.ee_speed), arm_contact=t(rec.arm_contact),
+                   floor_contact=t(rec.floor_contact.any(1)), robot_env_contact=t(rec.robot_env_contact.any(1))
+                   ), t(failed)
+
+
+@dataclass
+class SubstepLog:
+    """Every substep of the steps run under ``ThrowEnv.record_substeps``: arrays [N, T, ...]."""
+
+    obj_pos: np.ndarray  # object x, z, pitch
+    ee_speed: np.ndarray  # m/s, tray-site speed
+    failed: np.ndarray  # bool [N, steps], the simulation blew up in that step
+    q_ref: np.ndarray  # [N, T, 3] the tracked planar joint command
+
+    @classmethod
+    def join(cls, logs: list[SubstepLog]) -> SubstepLog:
+        """One log of consecutive steps' logs."""
+        return cls(obj_pos=np.concatenate([x.obj_pos for x in logs], 1),
+                   ee_speed=np.concatenate([x.ee_speed for x in logs], 1),
+                   failed=np.stack([x.failed for x in logs], 1), q_ref=np.concatenate([x.q_ref for x in logs], 1))
+
+
+CRITIC_KEYS = {
+    "joint_pos": 3, "joint_vel": 3, "ee_pose": 3, "ee_vel": 3, "object_pose_rel": 3,
+    "object_vel_rel": 3, "object_true": 5, "thrown": 1, "progress": 1,
+}
+OUTCOME_KEYS = {
+    "success": 1, "crossed": 1, "cross_x": 1, "error": 1, "min_dist": 1, "released": 1,
+    "release_time": 1, "release_vel": 2, "num_releases": 1, "max_ee_speed": 1, "arm_hit": 1,
+}
+
+
+class ThrowEnv(EnvBase):
+    """N planar UR5e throwing simulations (see the module docstring for one step).
+
+    Args:
+        cfg: an EnvConfig, a YAML path, a dict, or None for ``configs/paper.yaml``.
+        num_envs: batch size N.
+        seed: seed of the reset distribution.
+        device: torch device; default ``cfg.sim.device``.
+    """
+
+    def __init__(self, cfg: EnvConfig | str | dict | None = None, num_envs: int = 16, seed: int | None = 0,
+                 device: str | torch.device | None = None):
+        cfg = load_env_config(cfg)
+        if int(num_envs) < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        device = torch.device(device or cfg.sim.device)
+        super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
+        self.cfg = cfg
+        self.num_envs = int(num_envs)
+        self.sim = BatchSim(cfg, self.num_envs)
+        self.active = [PLANAR_JOINTS.index(j) for j in cfg.robot.active_joints]
+        self.n_joints = len(self.active)
+        self.n_sub = cfg.sim.substeps
+        self.dt = cfg.sim.timestep
+        self.num_failures = 0  # environments reset after a numerical blow-up
+        self._gen = torch.Generator()
+        self._gen.manual_seed(0 if seed is None else int(seed))
+        n = self.num_envs
+        f64 = torch.float64
+        self._target = torch.zeros(n, 2, dtype=f64)
+        self._obj_true = torch.zeros(n, 5, dtype=f64)
+        self._obj_obs = torch.zeros(n, 5, dtype=f64)
+        self._hold = torch.zeros(n, 3, dtype=f64)
+        self._steps = torch.zeros(n, dtype=torch.long)
+        self._prev_xz = torch.zeros(n, 2, dtype=f64)
+        self._prev_contact = torch.ones(n, dtype=torch.bool)
+        self._outcome = task.Outcome.zeros(n, f64)
+        self._staged: TensorDict | None = None
+        self._substeps: list[SubstepLog] | None = None
+        self._make_specs()
+
+    # ------------------------------------------------------------ hooks
+
+    def set_reward(self, reward: RewardConfig) -> None:
+        """Use the reward weights ``reward`` from the next step on (a training schedule's stage)."""
+        self.cfg = dataclasses.replace(self.cfg, reward=reward.validate())
+
+    def set_ranges(self, ranges: dict[str, list[float]]) -> None:
+        """Draw the next resets from these sampling ranges (``section.field`` names of
+        ``np_throw.envs.sampling.SAMPLING_RANGES``, e.g. ``{"target.r": [1.5, 2.0]}``); the others
+        stay as they are."""
+        self.cfg = sampling.with_ranges(self.cfg, ranges)
+
+    def record_substeps(self, on: bool = True) -> None:
+        """Start (clearing what was kept) or stop keeping every substep's record (``substep_log``)."""
+        self._substeps = [] if on else None
+
+    def substep_log(self) -> SubstepLog:
+        """The substeps kept since ``record_substeps()``, joined over the steps: arrays [N, T, ...]."""
+        if not self._substeps:
+            raise RuntimeError("no substeps recorded: call record_substeps() before stepping")
+        return SubstepLog.join(self._substeps)
+
+    def stage_reset(self, *, q0: torch.Tensor | None = None, target: torch.Tensor | None = None,
+                    object: torch.Tensor | None = None, object_obs: torch.Tensor | None = None) -> None:
+        """Fix the configuration of the next reset, for all N envs: q0 [N, 3] (planar joints),
+        target [N, 2] (r, z), object [N, 5] (true mass, width, height, mu_s, mu_k) and
+        object_obs [N, 5] (what the policy observes; default: the estimate of ``object``).
+        Fields left out are sampled. Used once, by the next ``reset()``."""
+        items = {"q0": q0, "target": target, "object": object, "object_obs": object_obs}
+        self._staged = TensorDict(
+            {k: torch.as_tensor(v, dtype=torch.float64).expand(self.num_envs, -1).clone()
+             for k, v in items.items() if v is not None},
+            batch_size=[self.num_envs],
+        )
+
+    # ------------------------------------------------------------ specs
+
+    def _make_specs(self) -> None:
+        n, dev, f32 = self.num_envs, self.device, torch.float32
+        r = self.cfg.robot
+        q_lim = torch.tensor([r.q_limit[i] for i in self.active], dtype=f32)
+        lim = torch.stack([q_lim, torch.full_like(q_lim, r.qd_limit), torch.full_like(q_lim, r.qdd_limit),
+                           torch.full_like(q_lim, 1e9)])
+        high = lim.expand(n, self.n_sub, 4, self.n_joints).clone()
+        self.action_spec = Composite(
+            {COMMAND_KEY: Bounded(-high, high, shape=high.shape, dtype=f32, device=dev)}, shape=(n,), device=dev
+        )
+
+        def comp(keys: dict[str, int], binary: tuple[str, ...] = ()) -> Composite:
+            return Composite({k: (Binary(n=d, shape=(n, d), dtype=f32, device=dev) if k in binary
+                                  else Unbounded(shape=(n, d), dtype=f32, device=dev)) for k, d in keys.items()},
+                             shape=(n,), device=dev)
+
+        self.observation_spec = Composite(
+            policy=comp({"object": 5, "target": 2}),
+            critic=comp(CRITIC_KEYS, binary=("thrown",)),
+            outcome=comp(OUTCOME_KEYS, binary=("success", "crossed", "released", "arm_hit")),
+            reward_terms=comp({k: 1 for k in REWARD_TERMS}),
+            shape=(n,), device=dev,
+        )
+        self.reward_spec = Unbounded(shape=(n, 1), dtype=f32, device=dev)
+        self.done_spec = Composite(
+            {k: Binary(n=1, shape=(n, 1), dtype=torch.bool, device=dev) for k in ("done", "terminated", "truncated")},
+            shape=(n,), device=dev,
+        )
+
+    # ------------------------------------------------------------ reset
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: object) -> TensorDictBase:
+        n = self.num_envs
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        mask = torch.ones(n, dtype=torch.bool) if mask is None else mask.reshape(n).cpu().bool()
+        ids_t = mask.nonzero().squeeze(-1)
+        k = int(ids_t.numel())
+        init = None if tensordict is None else tensordict.get("init", None)
+        if init is None and self._staged is not None:
+            init, self._staged = self._staged, None
+        if k:
+            self._reset_ids(ids_t, init)
+        obs = self._observation(torch.from_numpy(self.sim.on_tray()))
+        obs.update(self._done_td(torch.zeros(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool)))
+        return obs
+
+    def _reset_ids(self, ids_t: torch.Tensor, init: TensorDictBase | None) -> None:
+        """Sample Table I for envs ``ids_t``; entries of ``init`` ([N, ...] tensors under
+        ``q0`` [3], ``target`` [2], ``object`` [5], ``object_obs`` [5]) override the draw."""
+        k, cfg, gen = int(ids_t.numel()), self.cfg, self._gen
+        true = sampling.sample_objects(cfg, k, gen)
+        est = sampling.estimate_objects(cfg, true, gen)
+        target = sampling.sample_targets(cfg, k, gen)
+        q0 = sampling.sample_joints(cfg, k, gen)
+        if init is not None:
+            def pick(key: str, width: int) -> torch.Tensor | None:
+                v = init.get(key, None)
+                if v is None:
+                    return None
+                v = torch.as_tensor(v).to("cpu", torch.float64).reshape(self.num_envs, width)[ids_t]
+                if not torch.isfinite(v).all():
+                    raise ValueError(f"init.{key}: contains NaN or inf")
+                return v
+            if (v := pick("q0", 3)) is not None:
+                q0 = v
+            if (v := pick("target", 2)) is not None:
+                target = v
+            if (v := pick("object", 5)) is not None:
+                self._check_object(v)
+                true = {f: v[:, i] for i, f in enumerate(OBJECT_FIELDS)}
+                est = sampling.estimate_objects(cfg, true, gen)
+            if (v := pick("object_obs", 5)) is not None:
+                est = {f: v[:, i] for i, f in enumerate(OBJECT_FIELDS)}
+        ids = ids_t.numpy()
+        self.sim.set_objects(ids, {f: true[f].numpy() for f in OBJECT_FIELDS})
+        self.sim.reset(ids, q0.numpy())
+        self._obj_true[ids_t] = torch.stack([true[f] for f in OBJECT_FIELDS], -1)
+        self._obj_obs[ids_t] = torch.stack([est[f] for f in OBJECT_FIELDS], -1)
+        self._target[ids_t] = target
+        self._hold[ids_t] = q0
+        self._steps[ids_t] = 0
+        self._prev_xz[ids_t] = torch.from_numpy(self.sim.obj_pos[ids][:, :2].copy())
+        self._prev_contact[ids_t] = True
+        m = torch.zeros(self.num_envs, dtype=torch.bool)
+        m[ids_t] = True
+        self._outcome.reset(m)
+
+    def _check_object(self, obj: torch.Tensor) -> None:
+        tray = self.cfg.tray.size
+        for i, f in enumerate(OBJECT_FIELDS):
+            col = obj[:, i]
+            if not torch.isfinite(col).all() or (col <= 0).any():
+                raise ValueError(f"object.{f}: must be finite and > 0, got {col.tolist()}")
+        if (obj[:, 1] > min(tray[0], tray[1])).any():
+            raise ValueError(f"object.width: wider than the tray ({min(tray[:2])} m): {obj[:, 1].tolist()}")
+        if (obj[:, 3:] > 2.0).any():
+            raise ValueError(f"object.mu_s/mu_k: friction must be in (0, 2], got {obj[:, 3:].tolist()}")
+
+    # ------------------------------------------------------------ step
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        n = self.num_envs
+        cmd = tensordict.get(COMMAND_KEY)
+        if tuple(cmd.shape) != (n, self.n_sub, 4, self.n_joints):
+            raise ValueError(f"command: expected shape ({n}, {self.n_sub}, 4, {self.n_joints}), got {tuple(cmd.shape)}")
+        if not torch.isfinite(cmd).all():
+            raise ValueError("command: contains NaN or inf")
+        cmd = cmd.detach().to("cpu", torch.float64)
+        q_ref = self._hold[:, None, :].expand(n, self.n_sub, 3).clone()
+        qd_ref = torch.zeros_like(q_ref)
+        q_ref[..., self.active] = cmd[:, :, 0]
+        qd_ref[..., self.active] = cmd[:, :, 1]
+        raw, failed_np = self.sim.step(q_ref.numpy(), qd_ref.numpy())
+        if self._substeps is not None:
+            self._substeps.append(SubstepLog(obj_pos=raw.obj_pos.copy(), ee_speed=raw.ee_speed.copy(),
+                                             failed=failed_np.copy(), q_ref=q_ref.numpy().copy()))
+        rec, failed = Substeps.of(raw, failed_np)
+        t0 = self._steps.to(torch.float64) * self.n_sub * self.dt
+        was_success = self._outcome.success.clone()
+        was_crossed = self._outcome.crossed.clone()
+        z_cross = torch.maximum(self._target[:, 1], 0.5 * torch.hypot(self._obj_true[:, 1], self._obj_true[:, 2]))
+        task.update_outcome(
+            self._outcome, obj_xz=rec.obj_xz, obj_vxz=rec.obj_vxz, contact=rec.contact, prev_xz=self._prev_xz,
+            prev_contact=self._prev_contact, ee_speed=rec.ee_speed, target=self._target,
+            z_cross=z_cross, t0=t0, dt=self.dt, radius=self.cfg.task.success_radius,
+        )
+        self._prev_xz = rec.obj_xz[:, -1].clone()
+        self._prev_contact = rec.contact[:, -1].clone()
+        self._steps += 1
+        arm_hit = rec.arm_contact.any(1) & ~failed
+        self._outcome.arm_hit |= arm_hit
+        ended = rec.floor_contact | rec.robot_env_contact | (arm_hit & self.cfg.task.end_on_arm_contact)
+        terminated = ended & ~failed
+        thrown = ~rec.contact[:, -1]
+        if not self.cfg.task.thrown_on_arm:
+            thrown &= ~rec.arm_contact[:, -1]
+        last = cmd[:, -1]
+        step = task.StepRecord(
+            live=~terminated, thrown=thrown, released=self._outcome.released, p_obj=rec.obj_xz[:, -1],
+            v_obj=rec.obj_vxz[:, -1], p_target=self._target, qd=last[:, 1], qdd=last[:, 2], jerk=last[:, 3],
+            entered=self._outcome.success & ~was_success, crossed_now=self._outcome.crossed & ~was_crossed,
+            cross_err=self._outcome.error,
+        )
+        terms = task.reward_terms(step, self.cfg.reward, self.cfg.task.success_radius)
+        reward = task.total_reward(terms, self.cfg.reward, released=step.released)
+        on_tray = rec.contact[:, -1]
+        if failed.any():
+            self.num_failures += int(failed.sum())
+            ids = failed.nonzero().squeeze(-1)
+            self.sim.reset(ids.numpy(), self._hold[ids].numpy())
+            reward = torch.where(failed, torch.zeros_like(reward), reward)
+            on_tray = torch.from_numpy(self.sim.on_tray())
+        out = self._observation(on_tray)
+        rt = out.get("reward_terms")
+        for k, v in terms.items():
+            rt.set(k, torch.nan_to_num(v).to(torch.float32)[:, None].to(self.device))
+        out.set("reward", torch.nan_to_num(reward).to(torch.float32)[:, None].to(self.device))
+        out.update(self._done_td(terminated, failed))
+        return out
+
+    def _done_td(self, terminated: torch.Tensor, truncated: torch.Tensor) -> TensorDict:
+        n, dev = self.num_envs, self.device
+        return TensorDict({
+            "terminated": terminated.reshape(n, 1).to(dev),
+            "truncated": truncated.reshape(n, 1).to(dev),
+            "done": (terminated | truncated).reshape(n, 1).to(dev),
+        }, batch_size=[n], device=dev)
+
+    # ------------------------------------------------------------ observation
+
+    def _observation(self, contact: torch.Tensor) -> TensorDict:
+        """Observations of the simulations' current state; ``contact`` (bool [N]): the object is on the tray."""
+        sim, n = self.sim, self.num_envs
+        q, qd, obj, objv, tray_pos, tray_vel, tray_w, rel, relv = (torch.from_numpy(np.array(v)) for v in (
+            sim.arm_q, sim.arm_qd, sim.obj_pos, sim.obj_vel, sim.sensor("tray_pos"), sim.sensor("tray_linvel"),
+            sim.sensor("tray_angvel")[:, 1], sim.sensor("object_rel_pos"), sim.sensor("object_rel_linvel")))
+        pitch = q.sum(-1)
+        critic = {
+            "joint_pos": q,
+            "joint_vel": qd,
+            "ee_pose": torch.stack([tray_pos[:, 0], tray_pos[:, 2], pitch], -1),
+            "ee_vel": torch.stack([tray_vel[:, 0], tray_vel[:, 2], tray_w], -1),
+            "object_pose_rel": torch.stack([rel[:, 0], rel[:, 2], obj[:, 2] - pitch], -1),
+            "object_vel_rel": torch.stack([relv[:, 0], relv[:, 2], objv[:, 2] - qd.sum(-1)], -1),
+            "object_true": self._obj_true,
+            "thrown": (~contact).to(torch.float64)[:, None],
+            "progress": (self._steps.to(torch.float64) / self.cfg.task.horizon)[:, None],
+        }
+        outc = self._outcome.as_dict()
+        outcome = {k: (v if v.dim() == 2 else v[:, None]).to(torch.float64) for k, v in outc.items()}
+        outcome["error"] = torch.nan_to_num(outcome["error"], posinf=1e3)
+        outcome["min_dist"] = torch.nan_to_num(outcome["min_dist"], posinf=1e3)
+
+        def td(d: dict[str, torch.Tensor]) -> TensorDict:
+            return TensorDict({k: torch.nan_to_num(v).to(torch.float32) for k, v in d.items()}, batch_size=[n])
+
+        out = TensorDict({
+            "policy": td({"object": self._obj_obs, "target": self._target}),
+            "critic": td(critic),
+            "outcome": td(outcome),
+            "reward_terms": td({k: torch.zeros(n, 1) for k in REWARD_TERMS}),
+        }, batch_size=[n])
+        return out.to(self.device) if self.device.type != "cpu" else out
+
+    @property
+    def generator(self) -> torch.Generator:
+        """Draws the episodes' configurations; its state travels with training checkpoints."""
+        return self._gen
+
+    def _set_seed(self, seed: int | None) -> int | None:
+        self._gen.manual_seed(0 if seed is None else int(seed))
+        return seed
+
+    # ------------------------------------------------------------ helpers
+
+    @property
+    def initial_joints(self) -> torch.Tensor:
+        """Current episodes' initial planar joints [N, 3] (rad), as sampled or staged."""
+        return self._hold.clone()
+
+    @property
+    def targets(self) -> torch.Tensor:
+        """Current episodes' targets [N, 2] (r_t, z_t), m."""
+        return self._target.clone()
+
+    @property
+    def objects_true(self) -> torch.Tensor:
+        """Current episodes' simulated object models [N, 5] (mass, width, height, mu_s, mu_k)."""
+        return self._obj_true.clone()
+
+    @property
+    def objects_observed(self) -> torch.Tensor:
+        """What the policy is told of the objects [N, 5] (same fields)."""
+        return self._obj_obs.clone()
+
+    @property
+    def policy_dt(self) -> float:
+        """Seconds per policy step."""
+        return self.n_sub * self.dt

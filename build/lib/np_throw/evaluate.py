@@ -1,0 +1,147 @@
+"""Evaluate a policy: ``python -m np_throw.evaluate --checkpoint PATH --num-configs 4096 --seed S --out DIR``.
+
+The deterministic policy (the TanhNormal's deterministic action) runs one 64-step episode on
+each of ``--num-configs`` fresh configurations from the Table I ranges of the checkpoint's
+config (``env.*`` overrides change them), or on the rows of ``--configs CSV`` (columns
+q1 q2 q3 r_t z_t mass width height mu_s mu_k, and optionally the observed *_obs fields).
+The observation normalization is frozen at its trained statistics. Writes
+``DIR/summary.json`` and ``DIR/episodes.csv`` (one row per configuration: its parameters
+and outcome) and prints a short summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+from tqdm import tqdm
+
+from np_throw.envs import make_env
+from np_throw.envs.config import EnvConfig
+from np_throw.rollout import Policy, config_init, configs_of, frozen_env, read_configs, run_episodes
+
+
+class FixedConfigsEval:
+    """Deterministic success of a policy under training on one fixed set of configurations.
+
+    The configurations are sampled once from ``cfg``'s ranges and kept in ``path`` (CSV, the
+    ``--configs`` format), so every evaluation of a run, also after ``--resume``, sees the same
+    ones, and ``evaluate --configs path`` repeats any of them from a checkpoint.
+    """
+
+    def __init__(self, cfg: EnvConfig, num_configs: int, seed: int, path: Path):
+        self.cfg, self.seed, self.path = cfg, seed, Path(path)
+        if not self.path.is_file():
+            env = make_env(cfg, num_envs=num_configs, seed=seed, normalize=False)
+            env.reset()
+            table = pd.DataFrame({k: v.numpy() for k, v in configs_of(env.base_env).items()})
+            table.to_csv(self.path, index=False)
+        self.table = read_configs(self.path)
+
+    def __call__(self, actor: Any, vecnorm: dict[str, Any] | None) -> dict[str, float]:
+        """``summarize`` of one deterministic episode per configuration, with the observation
+        normalization frozen at ``vecnorm``."""
+        env = frozen_env(self.cfg, len(self.table), self.seed, vecnorm)
+        return summarize(run_episodes(env, actor, config_init(self.table)))
+
+
+def summarize(df: pd.DataFrame) -> dict[str, float]:
+    """The numbers summary.json holds."""
+    released = df[df["released"]]
+    return {
+        "success_rate": float(df["success"].mean()),
+        "num_configs": int(len(df)),
+        "mean_error_m": float(df["error"].clip(upper=10.0).mean()),
+        "median_error_m": float(df["error"].median()),
+        "crossed_rate": float(df["crossed"].mean()),
+        "arm_hit_rate": float(df["arm_hit"].mean()),
+        "mean_max_ee_speed": float(df["max_ee_speed"].mean()),
+        "mean_release_time_s": float(released["release_time"].mean()) if len(released) else math.nan,
+        "mean_release_speed": float((released["release_vel_x"] ** 2 + released["release_vel_z"] ** 2).pow(0.5).mean())
+        if len(released) else math.nan,
+    }
+
+
+def evaluate(checkpoint: str | Path, num_configs: int = 4096, seed: int = 0, out: str | Path | None = None,
+             configs: str | Path | None = None, batch: int = 1024, overrides: list[str] | None = None,
+             progress: bool = True) -> dict[str, Any]:
+    """Evaluate ``checkpoint``; write summary.json and episodes.csv under ``out`` if given."""
+    pol = Policy(checkpoint, overrides)
+    frames = []
+    if configs is not None:
+        table = read_configs(Path(configs))
+        chunks = [table.iloc[i:i + batch] for i in range(0, len(table), batch)]
+    else:
+        if num_configs < 1:
+            raise ValueError(f"--num-configs must be >= 1, got {num_configs}")
+        chunks = [None] * math.ceil(num_configs / batch)
+    bar = tqdm(total=len(table) if configs is not None else num_configs, unit="configs", disable=not progress)
+    for i, chunk in enumerate(chunks):
+        n = len(chunk) if chunk is not None else min(batch, num_configs - i * batch)
+        env, actor = pol.make_env(n, seed + i)
+        frames.append(run_episodes(env, actor, None if chunk is None else config_init(chunk)))
+        bar.update(n)
+    bar.close()
+    df = pd.concat(frames, ignore_index=True)
+    summary = {**summarize(df), "checkpoint": str(pol.path), "seed": seed}
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        df.to_csv(out / "episodes.csv", index=False)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Command line."""
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--checkpoint", type=Path, required=True)
+    p.add_argument("--table3", action="store_true",
+                   help="the paper's Table III in simulation (np_throw.planning.table3); env.*, plan.* overrides")
+    p.add_argument("--num-configs", type=int, default=4096)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--configs", type=Path, default=None, help="CSV of configurations instead of sampling")
+    p.add_argument("--batch", type=int, default=1024, help="configurations simulated at once")
+    p.add_argument("overrides", nargs="*", help="env.key=value changes to the checkpoint's config")
+    args = p.parse_args(argv)
+    if args.table3:
+        _table3(args)
+        return
+    try:
+        s = evaluate(args.checkpoint, args.num_configs, args.seed, args.out, args.configs, args.batch, args.overrides,
+                     progress=sys.stderr.isatty())
+    except (FileNotFoundError, ValueError) as err:
+        raise SystemExit(f"error: {err}") from err
+    print(f"success rate {100 * s['success_rate']:.1f} % over {s['num_configs']} configurations "
+          f"(mean error {s['mean_error_m']:.3f} m, max EE speed {s['mean_max_ee_speed']:.2f} m/s, "
+          f"release at {s['mean_release_time_s']:.2f} s)")
+    if args.out:
+        print(f"wrote {args.out / 'summary.json'} and {args.out / 'episodes.csv'}")
+
+
+def _table3(args: argparse.Namespace) -> None:
+    """``--table3``: see np_throw.planning.table3."""
+    from np_throw.config import ConfigError, check_sections, load_section
+    from np_throw.planning.config import PlanConfig
+    from np_throw.planning.table3 import table3
+
+    try:
+        check_sections(args.overrides, ("env", "plan"), "evaluate --table3")
+        plan = load_section(PlanConfig, "plan", None, args.overrides)
+        _, md = table3(args.checkpoint, args.out, plan, [o for o in args.overrides if o.startswith("env.")],
+                       progress=sys.stderr.isatty())
+    except (FileNotFoundError, ValueError, ConfigError) as err:
+        raise SystemExit(f"error: {err}") from err
+    print(md)
+    if args.out:
+        print(f"wrote {args.out / 'table3.csv'} and {args.out / 'table3.md'}")
+
+
+if __name__ == "__main__":
+    main()

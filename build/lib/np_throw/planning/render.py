@@ -1,0 +1,127 @@
+"""``plan --video``: an offscreen MuJoCo rendering of the planned throw (MP4 or GIF).
+
+Rendering needs an OpenGL context without a display: EGL (Mesa's software llvmpipe driver
+is enough) or OSMesa. The backend is ``MUJOCO_GL`` when that is ``egl`` or ``osmesa``,
+else EGL, then OSMesa. On Debian/Ubuntu: ``apt-get install libegl1 libgl1-mesa-dri``
+(EGL) or ``libosmesa6`` (OSMesa); MP4 needs ``imageio-ffmpeg`` (a pip dependency that
+ships ffmpeg), GIF only Pillow. Each frame poses the model at the commanded joint angles
+and the simulated object pose and draws the basket at the target.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from np_throw.ur5e import ur_to_planar
+
+BACKENDS = ("egl", "osmesa")
+INSTALL_HINT = ("install an offscreen OpenGL driver: apt-get install libegl1 libgl1-mesa-dri (EGL) or "
+                "libosmesa6 (OSMesa, with MUJOCO_GL=osmesa)")
+BASKET_RGBA = np.array([0.1, 0.3, 0.9, 0.6], dtype=np.float32)
+
+
+class RenderError(RuntimeError):
+    """No offscreen OpenGL context or no video writer; the message says what to install."""
+
+
+def _context(width: int, height: int) -> Any:
+    """An offscreen GL context, made current."""
+    wanted = os.environ.get("MUJOCO_GL", "").lower()
+    order = [wanted] if wanted in BACKENDS else list(BACKENDS)
+    errors = []
+    for name in order:
+        try:
+            mod = importlib.import_module(f"mujoco.{name}")
+            ctx = mod.GLContext(width, height)
+            ctx.make_current()
+            return ctx
+        except Exception as err:  # noqa: BLE001 - every backend failure is reported together
+            errors.append(f"{name}: {type(err).__name__}: {err}")
+    raise RenderError("no offscreen OpenGL context (" + "; ".join(errors) + "); " + INSTALL_HINT)
+
+
+def _add_box(scene: mujoco.MjvScene, pos: list[float], half: list[float], rgba: np.ndarray) -> None:
+    if scene.ngeom >= scene.maxgeom:
+        return
+    g = scene.geoms[scene.ngeom]
+    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_BOX, np.asarray(half, dtype=np.float64),
+                        np.asarray(pos, dtype=np.float64), np.eye(3).reshape(-1), rgba)
+    scene.ngeom += 1
+
+
+def frames(result: Any, fps: float = 30.0, width: int = 640, height: int = 360) -> list[np.ndarray]:
+    """RGB frames [H, W, 3] of ``result.best`` (a :class:`~np_throw.plan.PlanResult`) at ``fps``."""
+    from np_throw.planning.geometry import ThrowGeometry
+
+    c, plan, env = result.best, result.plan_cfg, result.env_cfg
+    geom = ThrowGeometry(env, [])
+    geom.set_object(float(c.obj[1]), float(c.obj[2]))
+    model, data, idx = geom.model, geom.data, geom.idx
+    model.vis.global_.offwidth, model.vis.global_.offheight = width, height
+    ctx = _context(width, height)
+    try:
+        con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
+        scene = mujoco.MjvScene(model, maxgeom=200)
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        cam.fixedcamid = int(model.camera("side").id)
+        opt = mujoco.MjvOption()
+        rect = mujoco.MjrRect(0, 0, width, height)
+        q = ur_to_planar(c.trajectory.q, plan)
+        t_end = float(c.trajectory.time[-1])
+        r_t, z_t = result.target
+        rad = env.task.success_radius
+        out = []
+        for t in np.arange(0.0, t_end, 1.0 / fps):
+            data.qpos[idx.arm_qpos] = [np.interp(t, c.trajectory.time, q[:, j]) for j in range(3)]
+            data.qpos[idx.obj_qpos] = [np.interp(t, c.sim_time, c.obj_pose[:, j]) for j in range(3)]
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)  # camera and light poses (not part of mj_kinematics)
+            mujoco.mjv_updateScene(model, data, opt, None, cam, int(mujoco.mjtCatBit.mjCAT_ALL), scene)
+            wall = 0.01
+            for x in (r_t - rad, r_t + rad):  # basket walls up to the rim at the target height
+                _add_box(scene, [x, 0.0, max(z_t, wall) / 2], [wall, 0.2, max(z_t, wall) / 2], BASKET_RGBA)
+            _add_box(scene, [r_t, 0.0, wall], [rad, 0.2, wall], BASKET_RGBA)
+            mujoco.mjr_render(rect, scene, con)
+            rgb = np.zeros((height, width, 3), dtype=np.uint8)
+            mujoco.mjr_readPixels(rgb, None, rect, con)
+            out.append(np.flipud(rgb).copy())
+        con.free()
+        return out
+    finally:
+        ctx.free()
+
+
+def render_throw(result: Any, path: str | Path, fps: float = 30.0, width: int = 640, height: int = 360) -> Path:
+    """Write the throw to ``path``: ``.mp4`` (imageio-ffmpeg) or ``.gif`` (Pillow)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".mp4", ".gif"):
+        raise RenderError(f"--video: expected a .mp4 or .gif path, got {path}")
+    imgs = frames(result, fps, width, height)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if suffix == ".gif":
+        from PIL import Image
+
+        pics = [Image.fromarray(f) for f in imgs]
+        pics[0].save(path, save_all=True, append_images=pics[1:], duration=int(1000 / fps), loop=0)
+        return path
+    try:
+        import imageio.v2 as imageio
+    except ImportError as err:
+        raise RenderError("MP4 needs imageio and imageio-ffmpeg (pip install imageio imageio-ffmpeg), "
+                          "or write a .gif") from err
+    try:
+        with imageio.get_writer(path, fps=fps, codec="libx264", macro_block_size=8) as w:
+            for f in imgs:
+                w.append_data(f)
+    except Exception as err:  # noqa: BLE001 - the writer's backend errors vary
+        raise RenderError(f"could not write {path} ({err}); pip install imageio-ffmpeg, or write a .gif") from err
+    return path

@@ -1,0 +1,174 @@
+"""``python -m np_throw.sysid {excite,fit,diagnose,diagnose-throws}`` (see docs/sysid.md)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from np_throw.config import ConfigError, load_section
+from np_throw.envs.config import PLANAR_JOINTS
+from np_throw.planning.config import PlanConfig
+from np_throw.sysid.config import SysidRun, load_sysid_run
+from np_throw.sysid.logs import LogError, RobotLog, read_log, write_hardware_log
+from np_throw.ur5e import TRAJECTORY_COLUMNS
+
+
+def parse_inject(items: list[str]) -> list[dict]:
+    """``NAME:param=v[,v,v];param2=..`` strings -> ``robot.effects`` entries."""
+    out = []
+    for item in items:
+        name, _, rest = item.partition(":")
+        params = {}
+        for part in filter(None, rest.split(";")):
+            key, eq, val = part.partition("=")
+            if not eq:
+                raise ValueError(f"--inject {item!r}: expected NAME:param=value")
+            vals = [float(v) for v in val.split(",")]
+            params[key.strip()] = vals if len(vals) > 1 else vals[0]
+        out.append({"name": name.strip(), "params": params})
+    return out
+
+
+def _read_logs(paths: list[str]) -> list[RobotLog]:
+    files: list[Path] = []
+    for p in paths:
+        path = Path(p)
+        files += sorted(path.glob("*.csv")) if path.is_dir() else [path]
+    if not files:
+        raise LogError(f"no CSV files in {paths}")
+    return [read_log(f) for f in files]
+
+
+def cmd_excite(args: argparse.Namespace, cfg: SysidRun) -> None:
+    """Write excitation command streams (and simulated hardware logs)."""
+    from np_throw.envs.effects import parse_effects
+    from np_throw.sysid.arm import ArmSim
+    from np_throw.sysid.excite import excitation, simulate_logs
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = args.plan
+    sim = ArmSim(cfg.env)
+    streams = excitation(cfg.env, cfg.sysid.excite, sim)
+    for i, s in enumerate(streams):
+        q, qd, _, _ = s.ur(plan)
+        data = np.column_stack([s.time, q, qd])
+        header = ",".join(TRAJECTORY_COLUMNS)
+        np.savetxt(out / f"excite_{i:02d}.csv", data, delimiter=",", header=header, comments="", fmt="%.9g")
+    print(f"wrote {len(streams)} excitation trajectories ({cfg.sysid.excite.duration} s at "
+          f"{cfg.sysid.excite.rate:g} Hz) to {out}")
+    if args.simulate:
+        injected = parse_effects(parse_inject(args.inject), len(PLANAR_JOINTS))
+        (out / "logs").mkdir(exist_ok=True)
+        logs = simulate_logs(streams, sim, cfg.sysid.synthetic, [(e, p[None]) for e, p in injected],
+                             names=[str(out / "logs" / f"log_{i:02d}.csv") for i in range(len(streams))], plan=plan)
+        for log in logs:
+            write_hardware_log(log.path, log)
+        what = ", ".join(e.name for e, _ in injected) or "no injected effect"
+        print(f"simulated them ({what}) and wrote {len(logs)} hardware-layout logs at "
+              f"{cfg.sysid.synthetic.log_rate:g} Hz to {out / 'logs'}")
+
+
+def cmd_fit(args: argparse.Namespace, cfg: SysidRun) -> None:
+    """The paper's stiffness / damping identification."""
+    from np_throw.sysid.gains import fit_gains, identified_config
+
+    logs = _read_logs(args.measured)
+    t0 = time.time()
+    fit = fit_gains(logs, cfg, args.plan)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    new = identified_config(cfg, fit)
+    with (out / "model.yaml").open("w") as fh:
+        fh.write("# Identified actuator model written by np_throw.sysid fit; load with --config\n")
+        yaml.safe_dump(new.to_dict(), fh, sort_keys=False)
+    result = {"stiffness": fit.stiffness, "damping": fit.damping, "joints": list(PLANAR_JOINTS),
+              "stiffness_before": list(cfg.env.robot.stiffness), "damping_before": list(cfg.env.robot.damping),
+              "gap_before": fit.gap_before.as_dict(), "gap_after": fit.gap_after.as_dict(),
+              "method": "batched random search then box-bounded Levenberg-Marquardt", "seconds": time.time() - t0}
+    (out / "fit.json").write_text(json.dumps(result, indent=2))
+    print(f"identified on {len(logs)} logs in {result['seconds']:.0f} s:")
+    for j, name in enumerate(PLANAR_JOINTS):
+        print(f"  {name:14s} stiffness {cfg.env.robot.stiffness[j]:9.1f} -> {fit.stiffness[j]:9.1f}   "
+              f"damping {cfg.env.robot.damping[j]:8.1f} -> {fit.damping[j]:8.1f}")
+    b, a = fit.gap_before, fit.gap_after
+    print(f"gap: position {b.pos_rms:.2e} -> {a.pos_rms:.2e} rad, velocity {b.vel_rms:.2e} -> {a.vel_rms:.2e} rad/s")
+    print(f"wrote {out / 'model.yaml'} and {out / 'fit.json'}")
+
+
+def cmd_diagnose(args: argparse.Namespace, cfg: SysidRun) -> None:
+    """Find, name and fix the missing arm effect."""
+    from np_throw.sysid.diagnose import diagnose, summary_text, write_outputs
+
+    logs = _read_logs(args.measured)
+    t0 = time.time()
+    d = diagnose(logs, cfg, progress=not args.quiet, plan=args.plan)
+    rep = write_outputs(d, cfg, args.out)
+    rep["seconds"] = time.time() - t0
+    (Path(args.out) / "report.json").write_text(json.dumps(rep, indent=2))
+    print(summary_text(rep))
+    print(f"{len(logs)} logs in {rep['seconds']:.0f} s; wrote {args.out}/report.json, model.yaml, "
+          "fit_joints.png, residuals.png")
+
+
+def cmd_diagnose_throws(args: argparse.Namespace, cfg: SysidRun) -> None:
+    """Find, name and fix the missing object effect."""
+    from np_throw.sysid.throws import diagnose_throws, read_throws, throws_summary
+
+    rows = [t for path in args.measured for t in read_throws(path, args.plan)]
+    t0 = time.time()
+    rep = diagnose_throws(rows, cfg, args.out, progress=not args.quiet)
+    rep["seconds"] = time.time() - t0
+    (Path(args.out) / "report.json").write_text(json.dumps(rep, indent=2))
+    print(throws_summary(rep))
+    print(f"{len(rows)} throws in {rep['seconds']:.0f} s; wrote {args.out}/report.json, model.yaml, throws.png")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Command-line entry point."""
+    ap = argparse.ArgumentParser(prog="python -m np_throw.sysid", description=__doc__)
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--config", default=None, help="YAML config (env, sysid sections); default configs/paper.yaml")
+        p.add_argument("--out", required=True, help="output directory")
+        p.add_argument("--quiet", action="store_true", help="no progress bar")
+        p.add_argument("--plan-config", default=None,
+                       help="YAML with a plan: section for the UR <-> model joint map (default: built-in)")
+        p.add_argument("overrides", nargs="*", help="section.key=value, e.g. sysid.holdout=0.5 or "
+                       "plan.ur_offset=[0,0,0] (the paper's own logs)")
+
+    p = sub.add_parser("excite", help="minimum-jerk excitation trajectories (500 Hz command streams)")
+    common(p)
+    p.add_argument("--simulate", action="store_true", help="also simulate them into hardware-layout logs")
+    p.add_argument("--inject", action="append", default=[],
+                   help="with --simulate: an effect the logs get, e.g. delay:delay=0.03 or "
+                        "coulomb_friction:coulomb=10,10,3")
+    for name, helptext in (("fit", "identify actuator stiffness and damping (the paper's method)"),
+                           ("diagnose", "find, name and fix the effect the arm model misses"),
+                           ("diagnose-throws", "find, name and fix the effect the object model misses")):
+        p = sub.add_parser(name, help=helptext)
+        common(p)
+        p.add_argument("--measured", nargs="+", required=True,
+                       help="logs (hardware layout or project CSV) or directories of them" if name != "diagnose-throws"
+                       else "CSV of executed throws (see docs/sysid.md)")
+    args = ap.parse_args(argv)
+    try:
+        cfg = load_sysid_run(args.config, [o for o in args.overrides if not o.startswith("plan.")])
+        args.plan = load_section(PlanConfig, "plan", args.plan_config,
+                                 [o for o in args.overrides if o.startswith("plan.")])
+        {"excite": cmd_excite, "fit": cmd_fit, "diagnose": cmd_diagnose,
+         "diagnose-throws": cmd_diagnose_throws}[args.command](args, cfg)
+    except (LogError, ConfigError, ValueError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,82 @@
+"""Batched simulation of the bare arm (no object) tracking physics-rate command streams.
+
+This is the robot half of the throwing model (``np_throw.envs.model`` with
+``with_object=False``): the same links, PD actuators and torque limits, stepped by
+``mujoco.batch`` with per-simulation gains, joint friction and payload, and with the
+command effects of ``np_throw.envs.effects`` applied to the reference first.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import mujoco.batch  # noqa: F401  (registers mujoco.batch)
+import numpy as np
+
+from np_throw.envs.config import PLANAR_JOINTS, EnvConfig
+from np_throw.envs.effects import ARM_FIELDS, Effect, ModelParams
+from np_throw.envs.model import build_model
+
+CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
+
+EffectList = list[tuple[Effect, np.ndarray]]  # (effect, parameters [S, k])
+
+
+class ArmSim:
+    """The arm model at ``cfg.sim.timestep``, run for many parameter sets side by side."""
+
+    def __init__(self, cfg: EnvConfig):
+        self.cfg = cfg
+        self.model = build_model(cfg, with_object=False)
+        self.dt = float(self.model.opt.timestep)
+        self.tray = int(self.model.body("tray").id)
+        self.dof = np.array([int(self.model.joint(j).dofadr[0]) for j in PLANAR_JOINTS])
+        self.sensors = {self.model.sensor(i).name: int(self.model.sensor(i).adr[0]) for i in range(self.model.nsensor)}
+        self._batches: dict[int, tuple] = {}
+
+    def _batch(self, n: int) -> tuple:
+        if n not in self._batches:
+            b = mujoco.batch.Batch(self.model, n, self.cfg.sim.nthread, persistent=True)
+            self._batches[n] = (b, {f: b.expand(f) for f in ARM_FIELDS})
+        return self._batches[n]
+
+    def simulate(self, q_ref: np.ndarray, qd_ref: np.ndarray, q0: np.ndarray, qd0: np.ndarray,
+                 effects: EffectList = ()) -> tuple[np.ndarray, np.ndarray]:
+        """Track references [S, T, 3] from joints q0, qd0 [S, 3]; returns q, qd [S, T, 3].
+
+        Entry k of the output is the state after physics step k, i.e. at t0 + (k + 1) dt, when
+        the reference entry k is applied at t0 + k dt. ``effects`` are applied in order.
+        """
+        out = self._run(q_ref, qd_ref, q0, qd0, effects, ("qpos", "qvel"))
+        return out["qpos"], out["qvel"]
+
+    def hits_environment(self, q_ref: np.ndarray, qd_ref: np.ndarray, q0: np.ndarray) -> np.ndarray:
+        """Bool [S]: the arm or tray touches the floor or the stand while tracking the references."""
+        out = self._run(q_ref, qd_ref, q0, np.zeros_like(q0), (), ("sensordata",))
+        sd = out["sensordata"]
+        cols = [self.sensors[n] for n in ("robot_floor_contact", "robot_stand_contact")]
+        return (sd[..., cols] > 0).any(axis=(1, 2))
+
+    def _run(self, q_ref: np.ndarray, qd_ref: np.ndarray, q0: np.ndarray, qd0: np.ndarray,
+             effects: EffectList, record: tuple[str, ...]) -> dict[str, np.ndarray]:
+        s, t, j = q_ref.shape
+        params = ModelParams.nominal(self.cfg.robot.stiffness, self.cfg.robot.damping, s)
+        q_ref, qd_ref = np.asarray(q_ref, dtype=np.float64), np.asarray(qd_ref, dtype=np.float64)
+        for eff, p in effects:
+            p = np.broadcast_to(np.asarray(p, dtype=np.float64), (s, eff.size(j)))
+            if eff.kind == "command":
+                state = eff.init_state(q_ref[:, 0].copy(), qd_ref[:, 0].copy(), p, self.dt)
+                q_ref, qd_ref = eff.filter(q_ref, qd_ref, p, state, self.dt)
+            else:
+                eff.apply(params, p)
+        b, views = self._batch(s)
+        params.write(views, self.dof, self.tray, float(self.model.body_mass[self.tray]),
+                     self.model.body_inertia[self.tray])
+        ids = np.arange(s)
+        b.set_const(ids)
+        b.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
+        qpos, qvel = b.bind("qpos"), b.bind("qvel")
+        qpos[:] = q0
+        qvel[:] = qd0
+        b.forward(ids, stage=mujoco.mjtStage.mjSTAGE_ACC)
+        ctrl = params.kp[:, None] * q_ref + params.kd[:, None] * qd_ref
+        return b.rollout(t, control=ctrl, control_spec=CTRL_SPEC, record=record)

@@ -1,0 +1,126 @@
+"""System identification's configuration (``sysid:``) and the config its commands read:
+the arm and object model of ``env:`` with the ``sysid:`` settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from np_throw.config import (
+    SECTIONS,
+    check,
+    check_range,
+    check_sections,
+    from_dict,
+    range_field,
+    read_yaml,
+    section_data,
+    to_dict,
+    with_overrides,
+)
+from np_throw.envs.config import EnvConfig, load_env_config
+
+
+@dataclass
+class ExciteConfig:
+    """Minimum-jerk cyclic excitation trajectories (``python -m np_throw.sysid excite``)."""
+
+    num_trajectories: int = 13
+    duration: float = 3.2  # s per trajectory
+    rate: float = 500.0  # Hz, the command stream sent to the robot
+    amplitude: list[float] = range_field(0.1, 0.7)  # rad, swing of one segment away from the centre
+    segment_time: list[float] = range_field(0.15, 1.0)  # s, one rest-to-rest segment (half a cycle)
+    centre_spread: float = 0.25  # rad, each joint's centre = home + U(-spread, spread)
+    limit_fraction: float = 0.9  # segments are slowed to stay within this fraction of the
+    # robot's velocity / acceleration limits and of jerk_limit
+    jerk_limit: float = 1000.0  # rad/s^3; higher than the policy's 150 so identification also
+    # covers the accelerations of a throw
+    seed: int = 0
+
+
+@dataclass
+class SyntheticConfig:
+    """How ``excite --simulate`` turns command streams into "measured" hardware-layout logs."""
+
+    log_rate: float = 20.0  # Hz
+    jitter: float = 0.003  # s, uniform timestamp jitter
+    noise_q: float = 5e-5  # rad, Gaussian position noise
+    noise_qd: float = 1e-3  # rad/s, Gaussian velocity noise
+    seed: int = 0
+
+
+@dataclass
+class SysidConfig:
+    """Identification and diagnosis settings (``python -m np_throw.sysid``)."""
+
+    pos_scale: float = 1e-3  # rad; residuals are (sim - measured) / scale, position and velocity
+    vel_scale: float = 1e-2  # rad/s
+    holdout: float = 0.3  # fraction of trajectories held out for scoring (at least one)
+    min_improvement: float = 0.1  # a candidate must shrink the held-out gap by this fraction
+    bic_threshold: float = 10.0  # ... and lower the BIC of the training fit by this much
+    max_rounds: int = 3  # effects stack: each round runs on the model augmented so far
+    scan_points: int = 9  # coarse scan of each candidate before the least-squares refinement
+    throw_scan_points: int = 33  # the same for diagnose-throws (crossing points respond to the
+    # object parameters unevenly: tumbling, slip onset), a denser scan finds the right basin
+    max_iter: int = 25  # least-squares iterations
+    window: float = 0.4  # s, time windows of the "where" report
+    gain_samples: int = 128  # fit: random (stiffness, damping) sets tried in parallel
+    gain_factor: float = 3.0  # fit: search stiffness and damping within [1/f, f] x the start
+    seed: int = 0
+    excite: ExciteConfig = field(default_factory=ExciteConfig)
+    synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
+
+    def validate(self) -> SysidConfig:
+        """Raise ConfigError naming the first bad field; return self."""
+        for name in ("pos_scale", "vel_scale", "window", "gain_factor"):
+            check(getattr(self, name) > 0, f"sysid.{name}", f"must be > 0, got {getattr(self, name)}")
+        check(0 < self.holdout < 1, "sysid.holdout", f"must be in (0, 1), got {self.holdout}")
+        check(self.gain_factor > 1, "sysid.gain_factor", f"must be > 1, got {self.gain_factor}")
+        for name in ("max_rounds", "scan_points", "throw_scan_points", "max_iter", "gain_samples"):
+            check(int(getattr(self, name)) >= 1, f"sysid.{name}", "must be >= 1")
+        e = self.excite
+        check(e.num_trajectories >= 1 and e.duration > 0 and e.rate > 0, "sysid.excite",
+               "num_trajectories, duration and rate must be positive")
+        check_range(e, "sysid.excite", "amplitude", lo=0.0)
+        check_range(e, "sysid.excite", "segment_time", lo=1e-3)
+        check(0 < e.limit_fraction <= 1, "sysid.excite.limit_fraction", "must be in (0, 1]")
+        y = self.synthetic
+        check(y.log_rate > 0 and y.jitter >= 0 and y.noise_q >= 0 and y.noise_qd >= 0, "sysid.synthetic",
+               "log_rate must be > 0; jitter and noise >= 0")
+        check(y.jitter < 0.5 / y.log_rate, "sysid.synthetic.jitter", "must be below half the log period")
+        return self
+
+
+@dataclass
+class SysidRun:
+    """What a ``python -m np_throw.sysid`` command works with: the model (``env``), the
+    identification settings (``sysid``) and the config file's other sections, kept unread so
+    that the model files it writes (``model.yaml``) train and plan as the file did."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    sysid: SysidConfig = field(default_factory=SysidConfig)
+    others: dict[str, Any] = field(default_factory=dict)
+
+    def validate(self) -> SysidRun:
+        """Validate the env and sysid sections."""
+        self.env.validate()
+        self.sysid.validate()
+        return self
+
+    def to_dict(self) -> dict[str, Any]:
+        """The whole config as a dict, in the section order of a config file."""
+        data = {**self.others, "env": to_dict(self.env), "sysid": to_dict(self.sysid)}
+        return {k: data[k] for k in SECTIONS if k in data}
+
+
+def load_sysid_run(path: str | Path | None = None, overrides: list[str] | None = None) -> SysidRun:
+    """The ``env:`` and ``sysid:`` sections of a YAML file (None: the defaults) with ``env.*`` and
+    ``sysid.*`` overrides."""
+    check_sections(overrides, ("env", "sysid"), "system identification")
+    data = {} if path is None else read_yaml(path)
+    sysid = from_dict(SysidConfig, section_data(data, "sysid"), "sysid.")
+    others = {k: v for k, v in data.items() if k not in ("env", "sysid")}
+    return SysidRun(env=load_env_config(data, overrides), sysid=with_overrides(sysid, "sysid", overrides),
+                    others=others).validate()

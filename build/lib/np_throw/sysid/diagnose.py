@@ -1,0 +1,137 @@
+"""Find, name and fix the effect the arm model is missing (``python -m np_throw.sysid diagnose``).
+
+1. Where: residuals per joint, time window and operating condition (``where.py``).
+2. Candidates: every effect of the library not yet in the model (``effects.py``).
+3. Naming (``naming.py``): each candidate is fitted on the training trajectories and
+   scored on held-out ones (split by trajectory) and by the BIC of the training fit; the
+   best is named only when significant, else no missing effect is reported. Effects stack:
+   the next round runs on the augmented model, refitting the earlier effects jointly.
+4. Fix and show: the augmented model as an env config (``model.yaml``), ``report.json``,
+   plots before / after.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from np_throw.envs.config import PLANAR_JOINTS
+from np_throw.envs.effects import EFFECTS, effects_to_config, parse_effects
+from np_throw.planning.config import PlanConfig
+from np_throw.sysid.arm import ArmSim, EffectList
+from np_throw.sysid.config import SysidRun
+from np_throw.sysid.dataset import Dataset
+from np_throw.sysid.fitting import Gap, arm_residuals, fit_effect, gap
+from np_throw.sysid.logs import RobotLog
+from np_throw.sysid.naming import Problem, Round, name_effects, named_lines
+from np_throw.sysid.where import where
+
+
+@dataclass
+class Diagnosis:
+    """Everything ``diagnose`` found."""
+
+    rounds: list[Round]
+    base: EffectList
+    found: EffectList  # named effects with their final (jointly refitted) parameters
+    found_ci: list[np.ndarray]
+    train: list[str]
+    test: list[str]
+    where_before: dict
+    where_after: dict
+    gap_before: Gap
+    gap_after: Gap
+    sims: dict = field(default_factory=dict)  # before / after simulated q, qd on all logs
+
+
+def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
+    """Trajectory indices for training and held-out scoring (at least one of each)."""
+    if n < 2:
+        raise ValueError(f"diagnose needs at least 2 trajectories (one to fit, one to score), got {n}")
+    order = np.random.default_rng(seed).permutation(n)
+    n_test = min(max(1, int(round(holdout * n))), n - 1)
+    return sorted(order[n_test:].tolist()), sorted(order[:n_test].tolist())
+
+
+def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: PlanConfig | None = None) -> Diagnosis:
+    """Run the rounds of naming on ``logs`` with the arm model of ``cfg.env`` (UR joints
+    mapped by ``plan``)."""
+    sc = cfg.sysid
+    sim = ArmSim(cfg.env)
+    ds = Dataset.of(logs, sim.dt, plan)
+    tr_idx, te_idx = split(len(ds), sc.holdout, sc.seed)
+    train, test = ds.subset(tr_idx), ds.subset(te_idx)
+    base = parse_effects(cfg.env.robot.effects, len(PLANAR_JOINTS))
+    problem = Problem(
+        candidates=EFFECTS,
+        fit=lambda eff, found: fit_effect(arm_residuals(train, sim, base, sc), eff, sc, found),
+        heldout=lambda found: gap(test, sim, base + found, sc)[0],
+        train_rss=lambda found: float((arm_residuals(train, sim, base + found, sc)([], np.zeros((0, 1))) ** 2).sum()),
+    )
+    rounds, found, found_ci = name_effects(problem, sc, len(PLANAR_JOINTS), progress)
+    gb, ga = rounds[0].gap_before, rounds[-1].gap_after
+    _, qb_all, qdb_all = gap(ds, sim, base, sc)
+    _, qa_all, qda_all = gap(ds, sim, base + found, sc)
+    return Diagnosis(rounds, base, found, found_ci, [ds.logs[i].name for i in tr_idx],
+                     [ds.logs[i].name for i in te_idx], where(ds, qb_all, qdb_all, sc),
+                     where(ds, qa_all, qda_all, sc), gb, ga,
+                     sims={"ds": ds, "before": (qb_all, qdb_all), "after": (qa_all, qda_all), "test": te_idx})
+
+
+def augmented_config(cfg: SysidRun, d: Diagnosis) -> dict:
+    """The config dict of the augmented model (``model.yaml``): ``cfg`` with the found effects."""
+    data = cfg.to_dict()
+    data["env"]["robot"]["effects"] = effects_to_config(d.base + d.found, len(PLANAR_JOINTS))
+    return data
+
+
+def report(d: Diagnosis) -> dict:
+    """``report.json``: effect, params with intervals, ranking, gaps, where."""
+    named = [{"effect": e.name, "params": e.to_dict(p, 3), "ci95": e.to_dict(c, 3)}
+             for (e, p), c in zip(d.found, d.found_ci, strict=True)]
+    first = named[0] if named else None
+    return {
+        "effect": first["effect"] if first else None,
+        "params": {"values": first["params"], "ci95": first["ci95"]} if first else {},
+        "effects": named,
+        "ranking": d.rounds[0].ranking if d.rounds else [],
+        "rounds": [{"ranking": r.ranking, "winner": r.winner.effect.name if r.winner else None,
+                    "gap_before": r.gap_before.as_dict(), "gap_after": r.gap_after.as_dict()} for r in d.rounds],
+        "gap_before": d.gap_before.as_dict(),
+        "gap_after": d.gap_after.as_dict(),
+        "gap_reduction": 1.0 - d.gap_after.combined / d.gap_before.combined if d.gap_before.combined > 0 else 0.0,
+        "where": d.where_before,
+        "where_after": d.where_after,
+        "train_logs": d.train,
+        "heldout_logs": d.test,
+    }
+
+
+def summary_text(rep: dict) -> str:
+    """A few lines for a human."""
+    b, a = rep["gap_before"], rep["gap_after"]
+    return "\n".join(named_lines(rep) + [
+        f"held-out gap: position {b['pos_rms_rad']:.2e} -> {a['pos_rms_rad']:.2e} rad, velocity "
+        f"{b['vel_rms_rad_s']:.2e} -> {a['vel_rms_rad_s']:.2e} rad/s ({100 * rep['gap_reduction']:.0f} % smaller)"])
+
+
+def write_outputs(d: Diagnosis, cfg: SysidRun, out: str | Path) -> dict:
+    """Write model.yaml, report.json and the plots into ``out``; return the report."""
+    from np_throw.sysid.plots import plot_fit, plot_residuals
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rep = report(d)
+    (out / "report.json").write_text(json.dumps(rep, indent=2))
+    with (out / "model.yaml").open("w") as fh:
+        fh.write("# Augmented model written by np_throw.sysid diagnose; load with --config\n")
+        yaml.safe_dump(augmented_config(cfg, d), fh, sort_keys=False)
+    s = d.sims
+    worst = s["test"][int(np.argmax(d.gap_before.per_log))]
+    plot_fit(s["ds"], s["before"], s["after"], worst, out / "fit_joints.png")
+    plot_residuals(s["ds"], s["before"], s["after"], out / "residuals.png")
+    return rep

@@ -1,0 +1,201 @@
+"""Fitting effect parameters to measured logs, and the gap between simulation and data.
+
+The residual is (simulated - measured) / scale for joint positions and velocities at every
+logged sample (``sysid.pos_scale``, ``sysid.vel_scale``). A fit first scans each candidate
+coarsely, all scan points in one batched ``mujoco.batch`` rollout, then refines the best
+point by Levenberg-Marquardt with box bounds (``levenberg_marquardt``): per iteration one
+batched rollout for the finite-difference Jacobian and one that tries several damping
+values at once. (``mujoco.minimize.least_squares`` evaluates one point per call and needed
+5-10x more simulations on these few-parameter problems, whose residuals have small kinks
+from interpolation and saturation.) Confidence
+intervals come from the Gauss-Newton covariance, widened for the residuals' lag-1
+autocorrelation (time series are not independent samples).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from np_throw.envs.effects import Effect, Param
+from np_throw.sysid.arm import ArmSim, EffectList
+from np_throw.sysid.config import SysidConfig
+from np_throw.sysid.dataset import Dataset
+
+Z95 = 1.96
+
+
+@dataclass
+class Fit:
+    """A fitted candidate: its parameters and 95 % intervals (half widths), the refitted
+    parameters of the effects found before it, and training residual statistics."""
+
+    effect: Effect
+    params: np.ndarray
+    ci: np.ndarray
+    found: EffectList  # the earlier effects with their parameters refitted jointly
+    found_ci: list[np.ndarray]
+    rss: float
+    m: int  # residuals
+    bic: float
+
+
+def split_columns(free: list[Effect], x: np.ndarray) -> EffectList:
+    """Stacked parameter columns x [k, P] (or [k]) -> (effect, parameters [P, k_e]) per effect."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x[:, None] if x.ndim == 1 else x
+    out, i = [], 0
+    for eff in free:
+        out.append((eff, x[i:i + eff.size(3)].T))
+        i += eff.size(3)
+    return out
+
+
+def residuals(ds: Dataset, sim: ArmSim, base: EffectList, free: list[Effect], x: np.ndarray,
+              cfg: SysidConfig) -> np.ndarray:
+    """Residual matrix [m, P] for parameter columns x [k, P] of the ``free`` effects (their
+    parameters stacked in order) on top of the fixed model ``base``."""
+    x = np.asarray(x, dtype=np.float64)
+    x = x[:, None] if x.ndim == 1 else x
+    effects = [(e, np.asarray(p)[None]) for e, p in base] + split_columns(free, x)
+    q, qd = ds.simulate(sim, effects, x.shape[1])
+    return ds.residual_vector(q, qd, cfg.pos_scale, cfg.vel_scale)
+
+
+def bic(rss: float, m: int, k: int) -> float:
+    """Bayesian information criterion of a Gaussian fit with k parameters."""
+    return m * np.log(max(rss, 1e-300) / m) + k * np.log(m)
+
+
+def _autocorr_inflation(r: np.ndarray) -> float:
+    r = r - r.mean()
+    denom = float(np.dot(r, r))
+    rho = float(np.dot(r[1:], r[:-1]) / denom) if denom > 0 else 0.0
+    rho = min(max(rho, 0.0), 0.99)
+    return (1 + rho) / (1 - rho)
+
+
+def scan_points(effect: Effect, n_joints: int, count: int) -> np.ndarray:
+    """Coarse scan [k, count + 1]: the null and ``count`` values spread over each parameter's
+    bounds (per-joint parameters take the same value on every joint)."""
+    cols = [effect.null(n_joints)]
+    for a in np.linspace(0.0, 1.0, count):
+        col = []
+        for p in effect.params:
+            v = _spread(p, a)
+            col += [v] * (n_joints if p.per_joint else 1)
+        cols.append(np.array(col))
+    return np.stack(cols, axis=1)
+
+
+def _spread(p: Param, a: float) -> float:
+    if p.lower > 0 and p.upper / p.lower > 20:  # wide positive ranges: log spacing
+        return float(np.exp(np.log(p.lower) + a * (np.log(p.upper) - np.log(p.lower))))
+    return float(p.lower + a * (p.upper - p.lower))
+
+
+def _bounds(effect: Effect) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = effect.bounds(3)
+    null = effect.null(3)
+    return np.minimum(lo, null), np.maximum(hi, null)
+
+
+Residuals = Callable[[list[Effect], np.ndarray], np.ndarray]  # (free effects, columns [k, P]) -> [m, P]
+
+
+def arm_residuals(ds: Dataset, sim: ArmSim, base: EffectList, cfg: SysidConfig) -> Residuals:
+    """The residual function of the arm model ``base`` on ``ds``."""
+    return lambda free, x: residuals(ds, sim, base, free, x, cfg)
+
+
+def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: EffectList = ()) -> Fit:
+    """Fit ``effect``: scan it with the effects ``found`` fixed, then refine it jointly with
+    their parameters. ``resid`` evaluates the model (with its fixed part) for free effects."""
+    found = list(found)
+    grid = scan_points(effect, 3, cfg.scan_points)
+    fixed = np.concatenate([np.asarray(p, dtype=float) for _, p in found] + [np.zeros(0)])
+    cols = np.concatenate([np.repeat(fixed[:, None], grid.shape[1], axis=1), grid], axis=0)
+    free = [e for e, _ in found] + [effect]
+    r = resid(free, cols)
+    x0 = cols[:, int(np.argmin((r**2).sum(axis=0)))]
+    bounds = [_bounds(e) for e in free]
+    lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
+    x, r, jac = levenberg_marquardt(lambda z: resid(free, z), x0, lo, hi, cfg.max_iter)
+    rss, m, k = float(r @ r), r.size, effect.size(3)
+    s2 = rss / max(m - x.size, 1) * _autocorr_inflation(r)
+    try:
+        ci = Z95 * np.sqrt(np.clip(np.diag(s2 * np.linalg.pinv(jac.T @ jac)), 0.0, None))
+    except np.linalg.LinAlgError:
+        ci = np.full(x.size, np.inf)
+    parts = [(e, p[0]) for e, p in split_columns(free, x)]
+    cis = [p[0] for _, p in split_columns(free, ci)]
+    return Fit(effect, parts[-1][1], cis[-1], parts[:-1], cis[:-1], rss, m, bic(rss, m, k))
+
+
+def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, lo: np.ndarray,
+                        hi: np.ndarray, max_iter: int, rel_tol: float = 1e-5,
+                        dampings: tuple[float, ...] = (1e-4, 1e-2, 1.0)) -> tuple[np.ndarray, ...]:
+    """Minimize ||fun(x)||^2 within [lo, hi]; ``fun`` maps columns [k, P] to residuals [m, P].
+
+    Works in coordinates scaled to the bounds. Returns x, the residual at x and the
+    Jacobian there (per unit of x)."""
+    span = hi - lo
+    k = len(x0)
+    x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
+    r = fun(x[:, None])[:, 0]
+    cost = float(r @ r)
+    jac = np.zeros((r.size, k))
+    for _ in range(max_iter):
+        h = 1e-3 * span
+        step = np.where(x + h <= hi, h, -h)
+        jac = (fun(x[:, None] + np.diag(step)) - r[:, None]) / step[None]
+        js = jac * span[None]  # Jacobian in scaled coordinates
+        g, hess = js.T @ r, js.T @ js
+        scale = max(float(np.trace(hess)) / k, 1e-12)
+        for boost in (1.0, 1e3):  # when no damping helps, retry with much shorter steps
+            trials = [np.clip(x - np.linalg.solve(hess + mu * boost * scale * np.eye(k), g) * span, lo, hi)
+                      for mu in dampings]
+            cols = np.stack(trials, axis=1)
+            rt = fun(cols)
+            costs = (rt**2).sum(axis=0)
+            best = int(np.argmin(costs))
+            if costs[best] < cost:
+                break
+        if costs[best] >= cost:
+            break
+        moved = np.max(np.abs(cols[:, best] - x) / span)
+        gain = (cost - costs[best]) / max(cost, 1e-300)
+        x, r, cost = cols[:, best], rt[:, best], float(costs[best])
+        if gain < rel_tol or moved < 1e-6:
+            break
+    return x, r, jac
+
+
+@dataclass
+class Gap:
+    """RMS differences between simulation and measurement."""
+
+    pos_rms: float  # rad
+    vel_rms: float  # rad/s
+    combined: float  # RMS of the normalized residual (what the fits minimize)
+    per_log: np.ndarray  # combined, per log
+
+    def as_dict(self) -> dict[str, float]:
+        """JSON form."""
+        return {"pos_rms_rad": self.pos_rms, "vel_rms_rad_s": self.vel_rms, "combined": self.combined}
+
+
+def gap(ds: Dataset, sim: ArmSim, effects: EffectList, cfg: SysidConfig) -> tuple[Gap, np.ndarray, np.ndarray]:
+    """The gap of model ``effects`` on ``ds``, and the simulated q, qd [L, n, 3] at the samples."""
+    q, qd = ds.simulate(sim, [(e, np.asarray(p)[None]) for e, p in effects], 1)
+    q, qd = q[0], qd[0]
+    eq, eqd = ds.errors(q, qd)
+    m = ds.mask
+    per_log = np.sqrt(((eq / cfg.pos_scale) ** 2 + (eqd / cfg.vel_scale) ** 2).sum(axis=(1, 2))
+                      / (2 * 3 * np.maximum(m.sum(axis=1), 1)))
+    comb = float(np.sqrt((((eq[m] / cfg.pos_scale) ** 2).sum() + ((eqd[m] / cfg.vel_scale) ** 2).sum())
+                         / (2 * eq[m].size)))
+    g = Gap(float(np.sqrt((eq[m] ** 2).mean())), float(np.sqrt((eqd[m] ** 2).mean())), comb, per_log)
+    return g, q, qd

@@ -1,0 +1,390 @@
+"""PPO training: ``python -m np_throw.train --config configs/<name>.yaml [key=value ...]``.
+
+TorchRL throughout: a ``Collector`` over ``make_env``, ``GAE``, ``ClipPPOLoss``, a
+TanhNormal ``ProbabilisticActor`` on the policy keys and a ``ValueOperator`` critic that also
+reads the privileged keys. Each iteration appends a row to ``<run_dir>/progress.csv``;
+``config.yaml`` (resolved) sits beside it; ``latest.pt`` and ``best.pt`` are checkpoints
+(networks, optimizer, observation-normalization statistics, counters); ``--resume``
+continues a killed run from ``latest.pt``. With ``train.eval_every`` the policy is also
+evaluated deterministically on a fixed set of configurations (``eval_configs.csv``) and
+``best.pt`` is the best of those evaluations.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import torch
+import yaml
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs.transforms import RewardScaling
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+from tqdm import tqdm
+
+from np_throw.config import to_dict
+from np_throw.curriculum import Curriculum
+from np_throw.envs import make_env, vecnorm_of
+from np_throw.envs.config import load_env_config
+from np_throw.evaluate import FixedConfigsEval
+from np_throw.modules import make_actor, make_critic
+from np_throw.train_config import Config, load_config, staged_reward
+
+# glibc maps and unmaps big tensors over and over on this machine kind; these made the
+# PPO update 20-35 % faster in a measurement on a 2-core machine of this kind. They must be
+# set before the process starts, so main() re-executes itself once with them.
+MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "68719476736", "MALLOC_TOP_PAD_": "1073741824"}
+PROGRESS_COLUMNS = [
+    "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
+    "success_rate", "mean_error_m", "loss_objective", "loss_critic", "loss_entropy", "kl", "entropy", "lr",
+    "action_std", "curriculum_level", "reward_stage", "collect_s", "update_s", "eval_success", "eval_error_m",
+    "eval_s",
+]
+
+# progress.csv column -> ClipPPOLoss output it averages over the minibatches
+LOSS_LOGS = {"loss_objective": "loss_objective", "loss_critic": "loss_critic", "loss_entropy": "loss_entropy",
+             "kl": "kl_approx"}
+
+
+def resolve_device(name: str) -> torch.device:
+    """The configured device; cuda only when asked for and present."""
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        print(f"warning: {name} asked for but not available, using cpu", file=sys.stderr)
+        return torch.device("cpu")
+    return torch.device(name)
+
+
+class Trainer:
+    """One PPO run: builds env, networks, collector and loss from a Config."""
+
+    def __init__(self, cfg: Config, run_dir: Path):
+        self.cfg, self.run_dir = cfg, Path(run_dir)
+        t = cfg.train
+        torch.manual_seed(t.seed)
+        self.device = resolve_device(t.device)
+        self.env = make_env(cfg.env, num_envs=t.num_envs, seed=t.seed)
+        if t.reward_scale != 1.0:  # after RewardSum: episode returns are logged unscaled
+            self.env.append_transform(RewardScaling(loc=0.0, scale=t.reward_scale))
+        self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device, t.matmul_dtype)
+        self.critic = make_critic(self.env, t.critic_hidden, self.device, t.matmul_dtype)
+        self.gae = GAE(gamma=t.gamma, lmbda=t.lmbda, value_network=self.critic, average_gae=False)
+        self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=t.clip, entropy_bonus=t.entropy_coef > 0,
+                                entropy_coeff=t.entropy_coef, critic_coeff=t.critic_coef,
+                                loss_critic_type="l2", normalize_advantage=t.normalize_advantage)
+        self.optim = torch.optim.Adam(self.loss.parameters(), lr=t.lr)
+        self.lr = t.lr
+        self.iteration, self.frames, self.wall = 0, 0, 0.0
+        self.best_success = -1.0
+        self.curriculum = (Curriculum(cfg.env, t.curriculum, t.curriculum_threshold, t.curriculum_step)
+                           if t.curriculum else None)
+        self.apply_curriculum()
+        self.reward_stage = 0
+        self.apply_reward_schedule()
+        self.evaluator = None
+        if t.eval_every > 0:
+            eval_env = load_env_config(cfg.env, [] if t.eval_timestep is None else
+                                       [f"env.sim.timestep={t.eval_timestep}"])
+            self.evaluator = FixedConfigsEval(eval_env, t.eval_configs, t.eval_seed, self.run_dir / "eval_configs.csv")
+
+    # ------------------------------------------------------------ checkpoints
+
+    def state(self) -> dict[str, Any]:
+        """Everything needed to resume or evaluate."""
+        vn = vecnorm_of(self.env)
+        return {
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "optim": self.optim.state_dict(),
+            "vecnorm": None if vn is None else vn.state_dict(), "iteration": self.iteration, "frames": self.frames,
+            "wall": self.wall, "lr": self.lr, "best_success": self.best_success, "config": to_dict(self.cfg),
+            "curriculum_level": self.level,
+            "rng": {"torch": torch.get_rng_state(), "env": self.env.base_env.generator.get_state(),
+                    "cuda": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None},
+        }
+
+    def save(self, name: str) -> Path:
+        """Write ``<run_dir>/<name>`` atomically."""
+        path = self.run_dir / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        torch.save(self.state(), tmp)
+        os.replace(tmp, path)
+        return path
+
+    def load(self, path: Path) -> None:
+        """Restore networks, optimizer, normalization, counters and random-number streams."""
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        self.actor.load_state_dict(ck["actor"])
+        self.critic.load_state_dict(ck["critic"])
+        if "optim" in ck:
+            self.optim.load_state_dict(ck["optim"])
+        else:  # a shipped checkpoint (checkpoints/) keeps no optimizer state
+            print(f"{path}: no optimizer state, Adam starts afresh", flush=True)
+        vn = vecnorm_of(self.env)
+        if vn is not None and ck.get("vecnorm") is not None:
+            vn.load_state_dict(ck["vecnorm"])
+        self.iteration, self.frames, self.wall = ck["iteration"], ck["frames"], ck["wall"]
+        self.lr, self.best_success = ck["lr"], ck["best_success"]
+        if "rng" in ck:  # continue the random streams rather than restart them from train.seed
+            torch.set_rng_state(ck["rng"]["torch"])
+            self.env.base_env.generator.set_state(ck["rng"]["env"])
+            cuda = ck["rng"].get("cuda")  # per GPU; restored only on the same number of GPUs
+            if cuda is not None and self.device.type == "cuda" and len(cuda) == torch.cuda.device_count():
+                torch.cuda.set_rng_state_all(cuda)
+        if self.curriculum is not None:
+            self.curriculum.level = float(ck.get("curriculum_level", 0.0))
+            self.apply_curriculum()
+        self.apply_reward_schedule()
+
+    def apply_reward_schedule(self) -> None:
+        """Give the env the reward weights of ``train.reward_schedule`` at the frames trained so
+        far (the run's ``env.reward`` with every stage reached applied on top)."""
+        if not self.cfg.train.reward_schedule:
+            return
+        reward, k = staged_reward(self.cfg.env.reward, self.cfg.train.reward_schedule, self.frames)
+        self.env.base_env.set_reward(reward)
+        if k != self.reward_stage:
+            print(f"reward stage {k} from {self.frames} frames: "
+                  f"{self.cfg.train.reward_schedule[k - 1].set if k else 'env.reward'}", flush=True)
+        self.reward_stage = k
+
+    def apply_curriculum(self) -> None:
+        """Give the env the sampling ranges of the curriculum's level (no curriculum: nothing)."""
+        if self.curriculum is not None:
+            self.env.base_env.set_ranges(self.curriculum.ranges())
+
+    @property
+    def level(self) -> float:
+        """Curriculum level (1: the full distribution, also without a curriculum)."""
+        return 1.0 if self.curriculum is None else self.curriculum.level
+
+    # ------------------------------------------------------------ one iteration
+
+    def score(self, batch: TensorDictBase) -> torch.Tensor:
+        """The actor's log-probabilities of the batch's stored actions, as the loss computes them
+        (in minibatch-size chunks, the shapes the loss sees), shaped like the batch."""
+        mb, flat = self.cfg.train.minibatch_size, batch.reshape(-1)
+        keys = [*self.actor.in_keys, "action"]  # a shallow selection: get_dist's loc/scale stay out of batch
+        chunks = [flat[i:i + mb].select(*keys) for i in range(0, flat.shape[0], mb)]
+        return torch.cat([self.actor.get_dist(c).log_prob(c["action"]) for c in chunks]).reshape(batch.shape)
+
+    def rescore(self, batch: TensorDictBase) -> None:
+        """Overwrite the collected log-probabilities with the loss's own scoring of the stored
+        actions, so that the PPO ratio is 1 and the KL 0 at the collecting parameters."""
+        key = self.loss.tensor_keys.sample_log_prob
+        batch.set_(key, self.score(batch).to(batch.get(key).dtype))
+
+    def update(self, batch: TensorDictBase) -> dict[str, float]:
+        """GAE + epochs of minibatch PPO on one collected batch [N, T]; adapts the lr."""
+        t = self.cfg.train
+        batch = batch.to(self.device)
+        with torch.no_grad():
+            if t.rescore_actions:
+                self.rescore(batch)
+            self.gae(batch)
+        flat = batch.reshape(-1)
+        n = flat.shape[0]
+        mb = min(t.minibatch_size, n)
+        logs: dict[str, list[float]] = {name: [] for name in LOSS_LOGS}
+        for _ in range(t.epochs):
+            perm = torch.randperm(n)
+            for start in range(0, n - mb + 1, mb):
+                sub = flat[perm[start:start + mb]]
+                out = self.loss(sub)
+                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", torch.zeros(()))
+                self.optim.zero_grad(set_to_none=True)
+                total.backward()
+                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), t.max_grad_norm)
+                self.optim.step()
+                for name, key in LOSS_LOGS.items():
+                    logs[name].append(float(out.get(key, torch.zeros(())).detach()))
+            kl = sum(logs["kl"][-max(1, n // mb):]) / max(1, n // mb)
+            if t.lr_schedule == "adaptive":
+                if kl > 2.0 * t.kl_target:
+                    self.lr = max(self.lr / 1.5, t.lr_min)
+                elif kl < 0.5 * t.kl_target:
+                    self.lr = min(self.lr * 1.5, t.lr_max)
+                for g in self.optim.param_groups:
+                    g["lr"] = self.lr
+        out = {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
+        # the collecting policy's entropy, -E[log pi(a|s)] over the batch (the loss reports one only
+        # with the entropy bonus on, and TanhNormal has no closed form)
+        out["entropy"] = -float(flat.get(self.loss.tensor_keys.sample_log_prob).mean())
+        return out
+
+    def periodic_eval(self, last: bool) -> dict[str, float]:
+        """The ``train.eval_every`` evaluation when this iteration (or the ``last``) is due one."""
+        t = self.cfg.train
+        if self.evaluator is None or not (last or self.iteration % t.eval_every == 0):
+            return {}
+        start = time.perf_counter()
+        actor = self.actor if self.device.type == "cpu" else copy.deepcopy(self.actor).cpu()
+        vn = vecnorm_of(self.env)
+        summary = self.evaluator(actor, None if vn is None else vn.state_dict())
+        row = {"eval_success": summary["success_rate"], "eval_error_m": summary["mean_error_m"],
+               "eval_s": round(time.perf_counter() - start, 3)}
+        print(f"eval  {self.iteration:4d}  success {row['eval_success']:.3f} on {summary['num_configs']} configs  "
+              f"error {row['eval_error_m']:.3f} m  ({row['eval_s']:.1f} s)", flush=True)
+        return row
+
+    @staticmethod
+    def episode_stats(batch: TensorDictBase) -> dict[str, float]:
+        """Return, length, success and error of the episodes that ended in ``batch``."""
+        done = batch["next", "done"].squeeze(-1)
+        k = int(done.sum())
+        if k == 0:
+            return {"episodes": 0, "mean_return": math.nan, "mean_episode_length": math.nan,
+                    "success_rate": math.nan, "mean_error_m": math.nan}
+        nxt = batch["next"]
+        return {
+            "episodes": k,
+            "mean_return": float(nxt["episode_reward"].squeeze(-1)[done].mean()),
+            "mean_episode_length": float(nxt["step_count"].squeeze(-1)[done].float().mean()),
+            "success_rate": float(nxt["outcome", "success"].squeeze(-1)[done].mean()),
+            "mean_error_m": float(nxt["outcome", "error"].squeeze(-1)[done].mean()),
+        }
+
+    def append_progress(self, row: dict[str, float]) -> None:
+        """One row per iteration in progress.csv (header on the first; a file from an older
+        version with fewer columns is rewritten with the current ones)."""
+        path = self.run_dir / "progress.csv"
+        if path.exists() and pd.read_csv(path, nrows=0).columns.tolist() != PROGRESS_COLUMNS:
+            pd.read_csv(path).reindex(columns=PROGRESS_COLUMNS).to_csv(path, index=False)
+        pd.DataFrame([row], columns=PROGRESS_COLUMNS).to_csv(path, mode="a", header=not path.exists(), index=False)
+
+    # ------------------------------------------------------------ loop
+
+    def collector(self, total_frames: int) -> Collector:
+        """A TorchRL Collector of ``num_envs x horizon`` frames per batch over this trainer's env and actor.
+
+        The env stays on the CPU (MuJoCo) and the actor runs on ``train.device``. The MLP policy needs
+        no env transforms, so the collector is told not to append any (torchrl >= 0.16 would add an
+        ``InitTracker`` otherwise).
+        """
+        t = self.cfg.train
+        return Collector(self.env, self.actor, frames_per_batch=t.num_envs * t.horizon, total_frames=total_frames,
+                         device="cpu", storing_device="cpu", policy_device=self.device,
+                         auto_register_policy_transforms=False)
+
+    def run(self) -> None:
+        """Train until ``train.total_frames``; checkpoint every ``train.checkpoint_every``."""
+        t = self.cfg.train
+        remaining = t.total_frames - self.frames
+        if remaining <= 0:
+            print(f"already trained {self.frames} frames")
+            return
+        if t.max_wall_time_s is not None and self.wall >= t.max_wall_time_s:
+            print(f"already trained {self.wall:.0f} s (train.max_wall_time_s {t.max_wall_time_s:.0f})")
+            return
+        collector = self.collector(remaining)
+        bar = tqdm(total=t.total_frames, initial=self.frames, unit="frames", dynamic_ncols=True,
+                   disable=not sys.stderr.isatty() and os.environ.get("NP_THROW_PROGRESS") != "1")
+        t_start = time.perf_counter() - self.wall
+        t_iter = time.perf_counter()
+        try:
+            for batch in collector:
+                batch = batch.reshape(t.num_envs, -1) if batch.ndim == 1 else batch
+                stats = self.episode_stats(batch)
+                t_update = time.perf_counter()
+                losses = self.update(batch)
+                collector.update_policy_weights_()
+                self.iteration += 1
+                self.frames += batch.numel()
+                t_eval = time.perf_counter()
+                fps = batch.numel() / (t_eval - t_iter)
+                split = {"collect_s": round(t_update - t_iter, 3), "update_s": round(t_eval - t_update, 3)}
+                budget = t.max_wall_time_s is not None and t_eval - t_start >= t.max_wall_time_s
+                evals = self.periodic_eval(last=budget or self.frames >= t.total_frames)
+                now = time.perf_counter()
+                self.wall = now - t_start
+                t_iter = now
+                std = float(self.actor.module[0].module.log_std.detach().clamp(-5.0, 2.0).exp().mean())
+                row = {"iteration": self.iteration, "frames": self.frames, "wall_time_s": round(self.wall, 2),
+                       "frames_per_s": round(fps, 1), **stats, **losses, "lr": self.lr, "action_std": std,
+                       "curriculum_level": self.level, "reward_stage": self.reward_stage, **split, **evals}
+                self.append_progress(row)
+                sr = stats["success_rate"]
+                if self.curriculum is not None and self.curriculum.update(sr):
+                    self.apply_curriculum()
+                    print(f"curriculum: level {self.curriculum.level:.2f}", flush=True)
+                self.apply_reward_schedule()  # for the next batch
+                score = sr if self.evaluator is None else evals.get("eval_success", math.nan)
+                if self.level >= 1.0 and not math.isnan(score) and score > self.best_success:  # full distribution
+                    self.best_success = score
+                    self.save("best.pt")
+                if self.iteration % t.checkpoint_every == 0:
+                    self.save("latest.pt")
+                if t.snapshot_every and self.iteration % t.snapshot_every == 0:
+                    self.save(f"snapshots/iter_{self.iteration:04d}.pt")
+                bar.update(batch.numel())
+                bar.set_postfix(fps=f"{fps:.0f}", success=f"{sr:.3f}", ret=f"{stats['mean_return']:.1f}")
+                print(f"iter {self.iteration:4d}  frames {self.frames:>10d}  {fps:7.0f} f/s  "
+                      f"success {sr:.3f}  return {stats['mean_return']:8.2f}  kl {losses['kl']:.4f}  "
+                      f"lr {self.lr:.2e}", flush=True)
+                if t.max_wall_time_s is not None and self.wall >= t.max_wall_time_s:
+                    print(f"train.max_wall_time_s reached: {self.wall:.0f} s", flush=True)
+                    break
+        finally:
+            collector.shutdown()
+            bar.close()
+        self.save("latest.pt")
+
+
+def prepare_run_dir(run_dir: Path, cfg: Config, resume: bool, overrides: list[str] | None = None) -> Config:
+    """Create the run dir and write config.yaml; on resume, reuse the saved config with the
+    command line's overrides on top (e.g. a larger ``train.total_frames``)."""
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cfg_path = run_dir / "config.yaml"
+    if resume:
+        if not (run_dir / "latest.pt").is_file():
+            raise SystemExit(f"--resume: no checkpoint {run_dir / 'latest.pt'}")
+        cfg = load_config(cfg_path, overrides)
+        cfg_path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    else:
+        if (run_dir / "progress.csv").exists():
+            raise SystemExit(f"{run_dir} already holds a run: pass --resume or choose another --run-dir")
+        cfg_path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    return cfg
+
+
+def trim_progress(run_dir: Path, iteration: int) -> None:
+    """Drop progress rows written after the checkpoint (a run killed between the two)."""
+    path = run_dir / "progress.csv"
+    if path.exists():
+        df = pd.read_csv(path)
+        df[df["iteration"] <= iteration].to_csv(path, index=False)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Parse the command line and train."""
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", type=Path, default=None, help="YAML with env: and train: sections")
+    p.add_argument("--run-dir", type=Path, default=None, help="default runs/<config name>")
+    p.add_argument("--resume", action="store_true", help="continue from <run_dir>/latest.pt")
+    p.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.lr=3e-4 env.sim.timestep=0.002")
+    args = p.parse_args(argv)
+    if argv is None and not all(k in os.environ for k in MALLOC_ENV):
+        os.environ.update(MALLOC_ENV)
+        os.execv(sys.executable, [sys.executable, "-m", "np_throw.train", *sys.argv[1:]])
+    cfg = load_config(args.config, args.overrides)
+    run_dir = args.run_dir or Path("runs") / (args.config.stem if args.config else "paper")
+    cfg = prepare_run_dir(run_dir, cfg, args.resume, args.overrides)
+    trainer = Trainer(cfg, run_dir)
+    if args.resume:
+        trainer.load(run_dir / "latest.pt")
+        trim_progress(run_dir, trainer.iteration)
+        print(f"resumed at iteration {trainer.iteration}, {trainer.frames} frames")
+    trainer.run()
+    print(f"done: {trainer.frames} frames in {trainer.wall:.0f} s; best success {trainer.best_success:.3f}; "
+          f"checkpoints in {run_dir}")
+
+
+if __name__ == "__main__":
+    main()
