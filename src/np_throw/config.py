@@ -57,6 +57,25 @@ def check_range(cfg: Any, section: str, name: str, lo: float | None = None, hi: 
         check(b <= hi, full, f"must be <= {hi}, got {b}")
 
 
+def check_finite(cfg: Any, prefix: str) -> None:
+    """Raise ConfigError for the first number of dataclass ``cfg`` (nested dataclasses, lists
+    and dicts included) that is NaN or infinite: no field takes an infinite value."""
+    def walk(value: Any, name: str) -> None:
+        if dataclasses.is_dataclass(value):
+            for f in dataclasses.fields(value):
+                walk(getattr(value, f.name), f"{name}.{f.name}")
+        elif isinstance(value, dict):
+            for k, v in value.items():
+                walk(v, f"{name}.{k}")
+        elif isinstance(value, (list, tuple)):
+            for i, v in enumerate(value):
+                walk(v, f"{name}[{i}]")
+        elif isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{name}: must be a finite number, got {value}")
+
+    walk(cfg, prefix)
+
+
 # ---------------------------------------------------------------- dataclasses <-> dicts
 
 
@@ -72,29 +91,36 @@ def _resolve_type(tp: Any) -> Any:
 def from_dict(cls: type, data: dict[str, Any], prefix: str = "") -> Any:
     """Build dataclass ``cls`` from a nested dict; unknown keys raise ConfigError."""
     if not isinstance(data, dict):
-        raise ConfigError(f"{prefix or 'config'}: expected a mapping, got {type(data).__name__}")
+        got = "nothing" if data is None else type(data).__name__
+        raise ConfigError(f"{prefix.rstrip('.') or 'config'}: expected a mapping, got {got}")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = set(data) - names
     if unknown:
-        raise ConfigError(f"{prefix or 'config'}: unknown keys {sorted(unknown)} (known: {sorted(names)})")
+        raise ConfigError(f"{prefix.rstrip('.') or 'config'}: unknown keys {sorted(unknown)} (known: {sorted(names)})")
     kwargs = {}
     for key, value in data.items():
         tp = _resolve_type(hints[key])
         if dataclasses.is_dataclass(tp) and isinstance(tp, type):
-            kwargs[key] = from_dict(tp, value or {}, f"{prefix}{key}.")
+            kwargs[key] = from_dict(tp, value, f"{prefix}{key}.")
         else:
             kwargs[key] = _coerce(tp, value, f"{prefix}{key}")
     return cls(**kwargs)
 
 
 def _coerce(tp: Any, value: Any, name: str) -> Any:
-    """Convert YAML scalars to the field's type (PyYAML reads ``3e-4`` as a string)."""
+    """Convert YAML scalars to the field's type (PyYAML reads ``3e-4`` as a string); numbers must
+    be finite, strings strings, and the values of a ``dict[str, float]`` numbers too."""
     if value is None:
         return None
     try:
         if tp is float:
-            return float(value)
+            if isinstance(value, bool):
+                raise ValueError
+            out = float(value)
+            if not math.isfinite(out):
+                raise ConfigError(f"{name}: must be a finite number, got {value!r}")
+            return out
         if tp is int:
             if isinstance(value, bool) or float(value) != int(float(value)):
                 raise ValueError
@@ -103,16 +129,25 @@ def _coerce(tp: Any, value: Any, name: str) -> Any:
             if not isinstance(value, bool):
                 raise ValueError
             return value
+        if tp is str:
+            if not isinstance(value, str):
+                raise ValueError
+            return value
         if typing.get_origin(tp) is list:
             (inner,) = typing.get_args(tp) or (Any,)
             if not isinstance(value, (list, tuple)):
                 raise ValueError
             if dataclasses.is_dataclass(inner):
                 return [from_dict(inner, v, f"{name}[{i}].") for i, v in enumerate(value)]
-            return [_coerce(inner, v, name) for v in value]
-        if typing.get_origin(tp) is dict and not isinstance(value, dict):
-            raise ValueError
-    except (TypeError, ValueError):
+            return [_coerce(inner, v, f"{name}[{i}]") for i, v in enumerate(value)]
+        if typing.get_origin(tp) is dict:
+            if not isinstance(value, dict):
+                raise ValueError
+            _, inner = typing.get_args(tp) or (str, Any)
+            return {k: _coerce(inner, v, f"{name}.{k}") for k, v in value.items()}
+    except ConfigError:
+        raise
+    except (TypeError, ValueError, OverflowError):
         raise ConfigError(f"{name}: expected {getattr(tp, '__name__', tp)}, got {value!r}") from None
     return value
 
@@ -152,7 +187,7 @@ def section_overrides(overrides: list[str] | None, section: str) -> list[str]:
     out = []
     for item in overrides or []:
         head = item.split("=", 1)[0].strip().split(".", 1)[0]
-        if head not in SECTIONS:
+        if head not in SECTIONS or "." not in item.split("=", 1)[0]:
             raise ConfigError(f"override {item!r}: expected section.key=value with a section of {list(SECTIONS)}")
         if head == section:
             out.append(item.split(".", 1)[1])
@@ -200,9 +235,13 @@ def read_yaml(path: str | Path) -> dict[str, Any]:
     p = config_file(path)
     try:
         with p.open() as fh:
-            data = yaml.safe_load(fh) or {}
-    except yaml.YAMLError as err:
+            data = yaml.safe_load(fh)
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise ConfigError(f"{p}: not valid YAML ({err})") from None
+    except OSError as err:
+        raise ConfigError(f"{p}: cannot be read ({err.strerror})") from None
+    if data is None:
+        raise ConfigError(f"{p}: the file is empty (a config lists at least one section, e.g. env: {{}})")
     if not isinstance(data, dict):
         raise ConfigError(f"{p}: top level must be a mapping")
     unknown = set(data) - set(SECTIONS)
@@ -216,9 +255,11 @@ def section_data(source: str | Path | dict[str, Any] | None, section: str) -> di
     if source is None:
         return {}
     data = source if isinstance(source, dict) else read_yaml(source)
-    value = data.get(section) or {}
+    if section not in data:
+        return {}
+    value = data[section]
     if not isinstance(value, dict):
-        raise ConfigError(f"{section}: expected a mapping, got {type(value).__name__}")
+        raise ConfigError(f"{section}: expected a mapping, got {'nothing' if value is None else repr(value)}")
     return dict(value)
 
 

@@ -10,7 +10,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from np_throw.config import check, check_sections, from_dict, read_yaml, section_data, to_dict, with_overrides
+from np_throw.config import (
+    check,
+    check_finite,
+    check_sections,
+    from_dict,
+    read_yaml,
+    section_data,
+    to_dict,
+    with_overrides,
+)
 from np_throw.envs.config import EnvConfig, RewardConfig, load_env_config
 
 
@@ -96,6 +105,7 @@ class TrainConfig:
 
     def validate(self) -> TrainConfig:
         """Raise ConfigError naming the first bad field; return self."""
+        check_finite(self, "train")
         for name in ("num_envs", "horizon", "total_frames", "epochs", "minibatch_size", "checkpoint_every"):
             check(int(getattr(self, name)) >= 1, f"train.{name}", f"must be >= 1, got {getattr(self, name)}")
         for name in ("lr", "kl_target", "clip", "lr_min", "lr_max", "reward_scale"):
@@ -121,6 +131,14 @@ class TrainConfig:
             stage.validate(f"train.reward_schedule[{i}]")
         frames = [int(s.frames) for s in self.reward_schedule]
         check(frames == sorted(frames), "train.reward_schedule", f"stages must be in frame order, got {frames}")
+        check(0 < self.clip <= 1, "train.clip", f"must be in (0, 1], got {self.clip}")
+        for name in ("max_grad_norm", "critic_coef"):
+            check(getattr(self, name) > 0, f"train.{name}", f"must be > 0, got {getattr(self, name)}")
+        check(self.entropy_coef >= 0, "train.entropy_coef", f"must be >= 0, got {self.entropy_coef}")
+        check(self.lr_min <= self.lr <= self.lr_max, "train.lr",
+              f"must be within [lr_min, lr_max] = [{self.lr_min}, {self.lr_max}], got {self.lr}")
+        check(self.curriculum_threshold <= 1, "train.curriculum_threshold",
+              f"must be <= 1 (a success rate), got {self.curriculum_threshold}")
         return self
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from np_throw.config import check
+from np_throw.config import check, check_finite
 from np_throw.envs.config import RobotConfig
 
 
@@ -26,6 +26,7 @@ class DeployConfig:
 
     def validate(self) -> DeployConfig:
         """Raise ConfigError naming the first bad field; return self."""
+        check_finite(self, "deploy")
         for name in ("rate", "speedj_acceleration", "start_speed", "start_acceleration", "start_tolerance",
                      "stop_deceleration", "max_tracking_error", "max_late", "derived_accel_slack"):
             check(getattr(self, name) > 0, f"deploy.{name}", f"must be > 0, got {getattr(self, name)}")

@@ -16,6 +16,7 @@ from np_throw.config import (
     ConfigError,
     apply_overrides,
     check,
+    check_finite,
     check_range,
     from_dict,
     range_field,
@@ -32,6 +33,11 @@ OBJECT_FIELDS = ("mass", "width", "height", "mu_s", "mu_k")  # the object model,
 REWARD_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success", "joint_vel", "joint_acc", "jerk",
                 "crossing", "landing")
 PENALTY_TERMS = ("joint_vel", "joint_acc", "jerk")
+# physical bounds of a configuration (config ranges and the rows of evaluate --configs)
+OBJECT_MASS_MAX = 5.0  # kg, the UR5e's payload
+OBJECT_HEIGHT_MAX = 0.5  # m
+TARGET_R = (0.0, 10.0)  # m, horizontal target distance
+TARGET_Z = (0.0, 5.0)  # m, target elevation
 REWARD_SETTINGS = ("landing_kernel_a", "kernel_a", "scale_penalties_by_success", "after_release_only")  # the
 # other fields of RewardConfig
 
@@ -77,6 +83,15 @@ class SimConfig:
         check(self.slip_speed > 0, "env.sim.slip_speed", f"must be > 0, got {self.slip_speed}")
         check(self.switch_period > 0, "env.sim.switch_period", f"must be > 0, got {self.switch_period}")
         check(self.nthread >= 0, "env.sim.nthread", f"must be >= 0, got {self.nthread}")
+        check(self.impratio > 0, "env.sim.impratio", f"must be > 0, got {self.impratio}")
+        check(self.noslip_iterations >= 0, "env.sim.noslip_iterations", f"must be >= 0, got {self.noslip_iterations}")
+        check(len(self.solref) == 2 and all(v > 0 for v in self.solref), "env.sim.solref",
+              f"needs a time constant > 0 and a damping ratio > 0, got {self.solref}")
+        check(len(self.solimp) == 3 and all(0 < v < 1 for v in self.solimp[:2]) and self.solimp[2] > 0,
+              "env.sim.solimp", f"needs dmin, dmax in (0, 1) and a width > 0, got {self.solimp}")
+        check(0 <= self.contact_gap <= 0.05, "env.sim.contact_gap", f"must be in [0, 0.05] m, got {self.contact_gap}")
+        check(self.device == "cpu" or self.device.startswith("cuda"), "env.sim.device",
+              f"must be cpu or cuda[:i], got {self.device!r}")
         return self
 
 
@@ -122,6 +137,16 @@ class RobotConfig:
         for name in ("qd_limit", "qdd_limit", "jerk_limit", "stand_height", "upper_arm", "forearm"):
             check(getattr(self, name) > 0, f"env.robot.{name}", f"must be > 0, got {getattr(self, name)}")
         check(self.armature >= 0, "env.robot.armature", "must be >= 0")
+        for name in ("base_height", "wrist_2_offset", "flange_offset"):
+            check(getattr(self, name) > 0, f"env.robot.{name}", f"must be > 0, got {getattr(self, name)}")
+        check(len(self.link_masses) == 6 and all(v > 0 for v in self.link_masses), "env.robot.link_masses",
+              f"needs 6 masses > 0 kg (UR order), got {self.link_masses}")
+        check(len(self.link_radius) == 4 and all(v > 0 for v in self.link_radius), "env.robot.link_radius",
+              f"needs 4 radii > 0 m (base, upper arm, forearm, wrist), got {self.link_radius}")
+        check(len(self.stand_size) == 2 and all(v > 0 for v in self.stand_size), "env.robot.stand_size",
+              f"needs 2 sizes > 0 m, got {self.stand_size}")
+        check(all(abs(h) <= lim for h, lim in zip(self.home, self.q_limit, strict=True)), "env.robot.home",
+              f"must be within robot.q_limit {self.q_limit}, got {self.home}")
         try:
             parse_effects(self.effects, len(PLANAR_JOINTS))
         except ValueError as err:
@@ -144,6 +169,8 @@ class TrayConfig:
         check(len(self.size) == 3 and all(v > 0 for v in self.size), "env.tray.size",
               f"needs 3 positive values, got {self.size}")
         check(self.mass > 0, "env.tray.mass", f"must be > 0, got {self.mass}")
+        check(len(self.offset) == 2, "env.tray.offset", f"needs 2 values (m), got {self.offset}")
+        check(self.friction > 0, "env.tray.friction", f"must be > 0, got {self.friction}")
         return self
 
 
@@ -175,8 +202,8 @@ class ObjectConfig:
         check(0 <= self.restitution < 1, "env.object.restitution", f"must be in [0, 1), got {self.restitution}")
         check(self.drag >= 0, "env.object.drag", f"must be >= 0, got {self.drag}")
         check_range(self, "env.object", "width", positive=True, hi=min(tray.size[0], tray.size[1]))
-        check_range(self, "env.object", "height", positive=True)
-        check_range(self, "env.object", "mass", positive=True)
+        check_range(self, "env.object", "height", positive=True, hi=OBJECT_HEIGHT_MAX)
+        check_range(self, "env.object", "mass", positive=True, hi=OBJECT_MASS_MAX)
         check_range(self, "env.object", "mu_s", lo=0.01, hi=2.0)
         check_range(self, "env.object", "mu_k", lo=0.01, hi=2.0)
         check(self.depth is None or 0 < self.depth <= tray.size[1], "env.object.depth",
@@ -196,8 +223,8 @@ class TargetConfig:
 
     def validate(self) -> TargetConfig:
         """Raise ConfigError naming the first bad field; return self."""
-        check_range(self, "env.target", "r", lo=0.0, hi=10.0)
-        check_range(self, "env.target", "z", lo=0.0, hi=5.0)
+        check_range(self, "env.target", "r", lo=TARGET_R[0], hi=TARGET_R[1])
+        check_range(self, "env.target", "z", lo=TARGET_Z[0], hi=TARGET_Z[1])
         return self
 
 
@@ -209,11 +236,16 @@ class InitConfig:
     center: list[float] = field(default_factory=lambda: [-math.pi / 4, -math.pi / 4])
     half_range: list[float] = field(default_factory=lambda: [math.pi / 4, math.pi / 4])
 
-    def validate(self) -> InitConfig:
-        """Raise ConfigError naming the first bad field; return self."""
+    def validate(self, robot: RobotConfig) -> InitConfig:
+        """Raise ConfigError naming the first bad field (every start within ``robot.q_limit``); return self."""
         check(len(self.center) == 2 and len(self.half_range) == 2, "env.init",
               "center and half_range need 2 values (q1, q3)")
         check(all(v >= 0 for v in self.half_range), "env.init.half_range", "values must be >= 0")
+        lim = robot.q_limit
+        reach = [abs(c) + h for c, h in zip(self.center, self.half_range, strict=True)]
+        check(reach[0] <= lim[0] and reach[1] <= lim[2] and sum(reach) <= lim[1], "env.init.center",
+              f"center +- half_range must keep q1, q3 and the elbow -(q1 + q3) within robot.q_limit {lim}, "
+              f"got center {self.center}, half_range {self.half_range}")
         return self
 
 
@@ -300,9 +332,11 @@ class EnvConfig:
 
     def validate(self) -> EnvConfig:
         """Raise ConfigError naming the first bad field; return self."""
-        for part in (self.sim, self.robot, self.tray, self.target, self.init, self.reward, self.task):
+        check_finite(self, "env")
+        for part in (self.sim, self.robot, self.tray, self.target, self.reward, self.task):
             part.validate()
         self.object.validate(self.tray)
+        self.init.validate(self.robot)
         return self
 
 

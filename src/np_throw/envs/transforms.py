@@ -25,6 +25,7 @@ ACTION_TYPES = ("jerk", "acceleration", "velocity")
 STATE_KEY = ("integrator", "x")
 RAW_ACTION_KEY = ("integrator", "last_action")
 COMMAND_KEY = "command"
+ACTION_DTYPE = torch.float32  # the action and command specs' dtype
 POLICY_STATE_KEYS = (("policy", "q"), ("policy", "qd"), ("policy", "qdd"))
 LAST_ACTION_KEY = ("policy", "last_action")
 
@@ -115,22 +116,27 @@ class JerkIntegrator(Transform):
     # ------------------------------------------------------------ data
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Check and cast the action (before anything is stepped), integrate it into the command."""
         action = tensordict.get("action")
+        if action.dtype == torch.bool or action.is_complex():
+            raise ValueError(f"action: expected real numbers, got dtype {action.dtype}")
         if action.shape[-1] != self.n_joints:
             raise ValueError(f"action: expected last dim {self.n_joints} (joints), got shape {tuple(action.shape)}")
         if not torch.isfinite(action).all():
             raise ValueError("action: contains NaN or inf")
+        action = action.to(ACTION_DTYPE)  # integer or float64 actions: the spec's float32
+        tensordict.set("action", action)
         x = tensordict.get(STATE_KEY)
         u = action.to(x.dtype).clamp(-1, 1) * self.scale
         cmd = integrate(x, u, self.dt, self.n_sub, self.qd_limit, self.qdd_limit, self.action_type)
-        tensordict.set(COMMAND_KEY, cmd.to(action.dtype))
+        tensordict.set(COMMAND_KEY, cmd.to(ACTION_DTYPE))
         return tensordict
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         cmd = tensordict.get(COMMAND_KEY)
         x = cmd[..., -1, :3, :].to(tensordict.get(STATE_KEY).dtype)
         next_tensordict.set(STATE_KEY, x)
-        self._write_obs(next_tensordict, x, tensordict.get("action"))
+        self._write_obs(next_tensordict, x, tensordict.get("action").clamp(-1, 1))  # what was applied
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:

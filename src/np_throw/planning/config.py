@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from np_throw.config import check
+from np_throw.config import check, check_finite
 from np_throw.envs.config import RobotConfig
 
 
@@ -26,6 +26,7 @@ class SafetyConfig:
 
     def validate(self) -> SafetyConfig:
         """Raise ConfigError naming the first bad field; return self."""
+        check_finite(self, "plan.safety")
         check(len(self.q_limit) == 6 and all(v > 0 for v in self.q_limit), "plan.safety.q_limit",
                f"needs 6 positive values (UR joints), got {self.q_limit}")
         for name in ("qd_limit", "qdd_limit", "ee_speed_limit"):
@@ -60,6 +61,7 @@ class PlanConfig:
 
     def validate(self) -> PlanConfig:
         """Raise ConfigError naming the first bad field; return self."""
+        check_finite(self, "plan")
         check(self.candidates >= 1, "plan.candidates", f"must be >= 1, got {self.candidates}")
         check(self.rate > 0, "plan.rate", f"must be > 0, got {self.rate}")
         check(self.sim_timestep is None or self.sim_timestep > 0, "plan.sim_timestep",

@@ -11,6 +11,7 @@ from typing import Any
 from np_throw.config import (
     SECTIONS,
     check,
+    check_finite,
     check_range,
     check_sections,
     from_dict,
@@ -74,6 +75,7 @@ class SysidConfig:
 
     def validate(self) -> SysidConfig:
         """Raise ConfigError naming the first bad field; return self."""
+        check_finite(self, "sysid")
         for name in ("pos_scale", "vel_scale", "window", "gain_factor"):
             check(getattr(self, name) > 0, f"sysid.{name}", f"must be > 0, got {getattr(self, name)}")
         check(0 < self.holdout < 1, "sysid.holdout", f"must be in (0, 1), got {self.holdout}")
