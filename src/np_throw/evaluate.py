@@ -21,6 +21,7 @@ from typing import Any
 import pandas as pd
 from tqdm import tqdm
 
+from np_throw.cli import EXPECTED_ERRORS, fail
 from np_throw.envs import make_env
 from np_throw.envs.config import EnvConfig
 from np_throw.rollout import Policy, config_init, configs_of, frozen_env, read_configs, run_episodes
@@ -71,10 +72,12 @@ def evaluate(checkpoint: str | Path, num_configs: int = 4096, seed: int = 0, out
              configs: str | Path | None = None, batch: int = 1024, overrides: list[str] | None = None,
              progress: bool = True) -> dict[str, Any]:
     """Evaluate ``checkpoint``; write summary.json and episodes.csv under ``out`` if given."""
+    if batch < 1:
+        raise ValueError(f"--batch must be >= 1, got {batch}")
     pol = Policy(checkpoint, overrides)
     frames = []
     if configs is not None:
-        table = read_configs(Path(configs))
+        table = read_configs(Path(configs), pol.cfg.env)
         chunks = [table.iloc[i:i + batch] for i in range(0, len(table), batch)]
     else:
         if num_configs < 1:
@@ -116,8 +119,8 @@ def main(argv: list[str] | None = None) -> None:
     try:
         s = evaluate(args.checkpoint, args.num_configs, args.seed, args.out, args.configs, args.batch, args.overrides,
                      progress=sys.stderr.isatty())
-    except (FileNotFoundError, ValueError) as err:
-        raise SystemExit(f"error: {err}") from err
+    except EXPECTED_ERRORS as err:
+        fail(err)
     print(f"success rate {100 * s['success_rate']:.1f} % over {s['num_configs']} configurations "
           f"(mean error {s['mean_error_m']:.3f} m, max EE speed {s['mean_max_ee_speed']:.2f} m/s, "
           f"release at {s['mean_release_time_s']:.2f} s)")
@@ -127,7 +130,7 @@ def main(argv: list[str] | None = None) -> None:
 
 def _table3(args: argparse.Namespace) -> None:
     """``--table3``: see np_throw.planning.table3."""
-    from np_throw.config import ConfigError, check_sections, load_section
+    from np_throw.config import check_sections, load_section
     from np_throw.planning.config import PlanConfig
     from np_throw.planning.table3 import table3
 
@@ -136,8 +139,8 @@ def _table3(args: argparse.Namespace) -> None:
         plan = load_section(PlanConfig, "plan", None, args.overrides)
         _, md = table3(args.checkpoint, args.out, plan, [o for o in args.overrides if o.startswith("env.")],
                        progress=sys.stderr.isatty())
-    except (FileNotFoundError, ValueError, ConfigError) as err:
-        raise SystemExit(f"error: {err}") from err
+    except EXPECTED_ERRORS as err:
+        fail(err)
     print(md)
     if args.out:
         print(f"wrote {args.out / 'table3.csv'} and {args.out / 'table3.md'}")

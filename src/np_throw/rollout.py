@@ -5,16 +5,19 @@ statistics, one deterministic episode per configuration, and the configuration t
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from np_throw.config import apply_overrides
+from np_throw.checkpoint import load_module_state, read_checkpoint
+from np_throw.config import ConfigError, apply_overrides, check_sections
 from np_throw.envs import make_env, vecnorm_of
-from np_throw.envs.config import OBJECT_FIELDS, EnvConfig
+from np_throw.envs.config import OBJECT_FIELDS, OBJECT_HEIGHT_MAX, OBJECT_MASS_MAX, TARGET_R, TARGET_Z, EnvConfig
 from np_throw.modules import make_actor
 from np_throw.train_config import Config, config_from_dict
 
@@ -27,13 +30,13 @@ class Policy:
 
     def __init__(self, checkpoint: str | Path, overrides: list[str] | None = None):
         path = Path(checkpoint)
-        if not path.is_file():
-            raise FileNotFoundError(f"checkpoint not found: {path}")
-        self.ck = torch.load(path, map_location="cpu", weights_only=False)
-        if "actor" not in self.ck or "config" not in self.ck:
-            raise ValueError(f"{path}: not an np_throw checkpoint (no actor/config)")
-        data = apply_overrides(dict(self.ck["config"]), list(overrides or []))
-        self.cfg: Config = config_from_dict(data)
+        self.ck = read_checkpoint(path)
+        check_sections(overrides, ("env",), "a trained policy")
+        data = apply_overrides(copy.deepcopy(self.ck["config"]), list(overrides or []))
+        try:
+            self.cfg: Config = config_from_dict(data)
+        except ConfigError as err:
+            raise ConfigError(f"{path}: its config: {err}") from None
         self.path = path
 
     def make_env(self, num_envs: int, seed: int) -> Any:
@@ -41,7 +44,7 @@ class Policy:
         env = frozen_env(self.cfg.env, num_envs, seed, self.ck.get("vecnorm"))
         t = self.cfg.train
         actor = make_actor(env, t.actor_hidden, t.init_log_std, matmul_dtype=t.matmul_dtype)
-        actor.load_state_dict(self.ck["actor"])
+        load_module_state(actor, self.ck["actor"], self.path, "actor")
         actor.eval()
         return env, actor
 
@@ -119,18 +122,53 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
     return df
 
 
-def read_configs(path: Path) -> pd.DataFrame:
-    """Configurations from a CSV; a clear error for missing columns or bad values."""
+def read_configs(path: Path, cfg: EnvConfig | None = None) -> pd.DataFrame:
+    """Configurations from a CSV (``CONFIG_COLUMNS``, optionally ``OBS_COLUMNS``); a clear error,
+    with the line, for a missing column, a cell that is not a finite number, and (given the env
+    config ``cfg``) a row beyond the task's physical limits."""
+    path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"configs file not found: {path}")
-    df = pd.read_csv(path)
+    try:
+        df = pd.read_csv(path)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as err:
+        raise ValueError(f"{path}: not a configurations CSV ({str(err).splitlines()[0]})") from None
     missing = [c for c in CONFIG_COLUMNS if c not in df.columns]
     if missing:
         raise ValueError(f"{path}: missing columns {missing} (need {CONFIG_COLUMNS})")
-    bad = df[CONFIG_COLUMNS].isna().any(axis=1)
-    if bad.any():
-        raise ValueError(f"{path}: NaN in data line(s) {[int(i) + 2 for i in df.index[bad]]}")
+    if df.empty:
+        raise ValueError(f"{path}: no configurations (a header and no rows)")
+    cols = CONFIG_COLUMNS + [c for c in OBS_COLUMNS if c in df.columns]
+    for col in cols:
+        num = pd.to_numeric(df[col], errors="coerce")
+        bad = ~np.isfinite(num.to_numpy(dtype=np.float64))
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ValueError(f"{path}:{k + 2}: {col} = {df[col].iloc[k]!r} is not a finite number")
+        df[col] = num.astype(np.float64)
+    if cfg is not None:
+        check_configs(df, cfg, path)
     return df
+
+
+def config_limits(cfg: EnvConfig) -> dict[str, tuple[float, float]]:
+    """The physical range of each configuration column under ``cfg`` (robot joint limits, the
+    target and object bounds of ``np_throw.envs.config``, the tray's width)."""
+    q = cfg.robot.q_limit
+    tray = min(cfg.tray.size[:2])
+    return {"q1": (-q[0], q[0]), "q2": (-q[1], q[1]), "q3": (-q[2], q[2]), "r_t": TARGET_R, "z_t": TARGET_Z,
+            "mass": (1e-6, OBJECT_MASS_MAX), "width": (1e-6, tray), "height": (1e-6, OBJECT_HEIGHT_MAX),
+            "mu_s": (0.01, 2.0), "mu_k": (0.01, 2.0)}
+
+
+def check_configs(df: pd.DataFrame, cfg: EnvConfig, path: str | Path) -> None:
+    """Raise ValueError naming the first row (file line) and column beyond ``config_limits``."""
+    for col, (lo, hi) in config_limits(cfg).items():
+        v = df[col].to_numpy(dtype=np.float64)
+        bad = (v < lo) | (v > hi)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise ValueError(f"{path}:{k + 2}: {col} = {v[k]:g} is outside its physical range [{lo:g}, {hi:g}]")
 
 
 def config_init(table: pd.DataFrame) -> dict[str, torch.Tensor]:

@@ -12,6 +12,8 @@ base pan, wrist_2 and wrist_3 are held at ``ur_held`` (both fields of ``PlanConf
 
 from __future__ import annotations
 
+import hashlib
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -27,6 +29,8 @@ def _cols(prefix: str) -> list[str]:
     return [f"{prefix}_{i}" for i in range(N_UR)]
 
 
+TRAJECTORY_FILES = ("trajectory.csv", "trajectory.npz")  # what plan --out exports
+SUMMARY_FILE = "summary.json"  # beside them: the gate's verdict and their sha256
 TRAJECTORY_COLUMNS = ["time", *_cols("q"), *_cols("qd")]
 ROBOT_LOG_COLUMNS = ["time", *_cols("q_cmd"), *_cols("qd_cmd"), *_cols("q_meas"), *_cols("qd_meas")]
 
@@ -121,6 +125,15 @@ def read_robot_log(path: str | Path) -> pd.DataFrame:
     return df
 
 
+def file_sha256(path: str | Path) -> str:
+    """The sha256 of a file's bytes (hex)."""
+    h = hashlib.sha256()
+    with Path(path).open("rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
 def write_trajectory(traj: Trajectory, out: str | Path) -> tuple[Path, Path]:
     """Write ``out/trajectory.csv`` (TRAJECTORY_COLUMNS) and ``out/trajectory.npz`` (the same
     columns as arrays, plus qdd and jerk [T, 6])."""
@@ -143,21 +156,33 @@ def read_trajectory(path: str | Path) -> Trajectory:
     if not path.is_file():
         raise FileNotFoundError(f"trajectory file not found: {path}")
     if path.suffix == ".npz":
-        with np.load(path) as z:
-            missing = [k for k in ("time", "q", "qd") if k not in z.files]
-            if missing:
-                raise ValueError(f"{path}: missing arrays {missing}")
-            time, q, qd = z["time"], z["q"], z["qd"]
-            qdd = z["qdd"] if "qdd" in z.files else None
-            jerk = z["jerk"] if "jerk" in z.files else None
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                missing = [k for k in ("time", "q", "qd") if k not in z.files]
+                if missing:
+                    raise ValueError(f"{path}: missing arrays {missing}")
+                time, q, qd = (np.asarray(z[k], dtype=np.float64) for k in ("time", "q", "qd"))
+                qdd = np.asarray(z["qdd"], dtype=np.float64) if "qdd" in z.files else None
+                jerk = np.asarray(z["jerk"], dtype=np.float64) if "jerk" in z.files else None
+        except (OSError, zipfile.BadZipFile, EOFError) as err:
+            raise ValueError(f"{path}: not a trajectory .npz ({type(err).__name__}: {str(err)[:120]})") from None
+        except AttributeError:  # np.load returned a plain array: an .npy, not an .npz
+            raise ValueError(f"{path}: not a trajectory .npz (a single array)") from None
     else:
-        df = pd.read_csv(path)
+        try:
+            df = pd.read_csv(path)
+        except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as err:
+            raise ValueError(f"{path}: not a trajectory CSV ({str(err).splitlines()[0]})") from None
         missing = [c for c in TRAJECTORY_COLUMNS if c not in df.columns]
         if missing:
             raise ValueError(f"{path}: missing columns {missing} (need {TRAJECTORY_COLUMNS})")
-        time = df["time"].to_numpy(np.float64)
-        q = df[[f"q_{i}" for i in range(N_UR)]].to_numpy(np.float64)
-        qd = df[[f"qd_{i}" for i in range(N_UR)]].to_numpy(np.float64)
+        num = df[TRAJECTORY_COLUMNS].apply(pd.to_numeric, errors="coerce")
+        bad = num.isna().any(axis=1).to_numpy()
+        if bad.any():
+            raise ValueError(f"{path}:{int(np.argmax(bad)) + 2}: a cell that is not a number")
+        time = num["time"].to_numpy(np.float64)
+        q = num[[f"q_{i}" for i in range(N_UR)]].to_numpy(np.float64)
+        qd = num[[f"qd_{i}" for i in range(N_UR)]].to_numpy(np.float64)
         qdd = jerk = None
     if len(time) < 2 or q.shape != (len(time), N_UR) or qd.shape != (len(time), N_UR):
         raise ValueError(f"{path}: need at least 2 samples of time, q [T, 6] and qd [T, 6]")

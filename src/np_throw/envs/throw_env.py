@@ -340,9 +340,11 @@ class ThrowEnv(EnvBase):
     def _observation(self, contact: torch.Tensor) -> TensorDict:
         """Observations of the simulations' current state; ``contact`` (bool [N]): the object is on the tray."""
         sim, n = self.sim, self.num_envs
-        q, qd, obj, objv, tray_pos, tray_vel, tray_w, rel, relv = (torch.from_numpy(np.array(v)) for v in (
-            sim.arm_q, sim.arm_qd, sim.obj_pos, sim.obj_vel, sim.sensor("tray_pos"), sim.sensor("tray_linvel"),
-            sim.sensor("tray_angvel")[:, 1], sim.sensor("object_rel_pos"), sim.sensor("object_rel_linvel")))
+        q, qd, obj, objv, tray_pos, tray_vel, tray_w, rel, relv = (torch.from_numpy(v) for v in (
+            sim.arm_q.copy(), sim.arm_qd.copy(), sim.obj_pos.copy(), sim.obj_vel.copy(), sim.sensor("tray_pos"),
+            sim.sensor("tray_linvel"), sim.sensor("tray_angvel"), sim.sensor("object_rel_pos"),
+            sim.sensor("object_rel_linvel")))
+        tray_w = tray_w[:, 1]
         pitch = q.sum(-1)
         critic = {
             "joint_pos": q,

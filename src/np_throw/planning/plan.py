@@ -24,6 +24,7 @@ import argparse
 import hashlib
 import json
 import math
+import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +34,8 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from np_throw.config import ConfigError, check_sections, load_section, to_dict
+from np_throw.cli import EXIT_BAD_INPUT, EXPECTED_ERRORS
+from np_throw.config import check_sections, load_section, to_dict
 from np_throw.envs.config import EnvConfig
 from np_throw.planning.config import PlanConfig
 from np_throw.planning.geometry import ClearanceTrace, ThrowGeometry
@@ -41,7 +43,7 @@ from np_throw.planning.objects import ObjectModel, parse_object
 from np_throw.planning.safety import SafetyError, Violation, gate
 from np_throw.planning.trajectory import upsample
 from np_throw.rollout import Policy, run_episodes
-from np_throw.ur5e import Trajectory, ur_to_planar, write_trajectory
+from np_throw.ur5e import SUMMARY_FILE, TRAJECTORY_FILES, Trajectory, file_sha256, ur_to_planar, write_trajectory
 
 
 @dataclass
@@ -156,7 +158,7 @@ class PlanResult:
                        "width_m": self.obj.width, "height_m": self.obj.height, "mu_s": self.obj.mu_s,
                        "mu_k": self.obj.mu_k, "mass_told_to_policy_kg": self.obj.observed_row()[0]},
             "initial_joints": {"planar_rad": c.q0.tolist(), "ur_rad": c.trajectory.q[0].tolist()},
-            "policy": {"checkpoint": str(self.policy_path), "sha256": _file_hash(self.policy_path),
+            "policy": {"checkpoint": str(self.policy_path), "sha256": file_sha256(self.policy_path)[:16],
                        "overrides": self.overrides},
             "config_hash": self.config_hash(),
             "plan_config": to_dict(self.plan_cfg),
@@ -167,14 +169,6 @@ class PlanResult:
             "trajectory": {"rate_hz": c.trajectory.rate, "samples": len(c.trajectory),
                            "columns": "time, q_0..q_5, qd_0..qd_5 (UR order, s, rad, rad/s)"},
         }
-
-
-def _file_hash(path: Path) -> str:
-    h = hashlib.sha256()
-    with Path(path).open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:16]
 
 
 def policy_overrides(plan: PlanConfig, obj: ObjectModel, overrides: list[str] | None) -> list[str]:
@@ -266,15 +260,36 @@ def plan_throw(checkpoint: str | Path, target: tuple[float, float], obj: ObjectM
 
 
 def export(result: PlanResult, out: str | Path) -> dict[str, Path]:
-    """Write trajectory.csv, trajectory.npz and summary.json of the chosen candidate; raise
+    """Write trajectory.csv, trajectory.npz and, last, summary.json of the chosen candidate, which
+    seals them with their sha256 (``deploy`` streams only a file whose hash it holds); raise
     SafetyError (listing the violations of the best candidate) when none passed the gate."""
     if result.chosen is None:
         raise SafetyError(result.best.violations)
     out = Path(out)
     csv, npz = write_trajectory(result.candidates[result.chosen].trajectory, out)
-    summ = out / "summary.json"
-    summ.write_text(json.dumps(result.summary(), indent=2, default=float))
+    summary = result.summary()
+    summary["trajectory"]["sha256"] = {p.name: file_sha256(p) for p in (csv, npz)}
+    summ = _write_json(out / SUMMARY_FILE, summary)
     return {"csv": csv, "npz": npz, "summary": summ}
+
+
+def withdraw(result: PlanResult, out: str | Path) -> Path:
+    """After a refused plan: ``summary.json`` says so (written first), then any earlier export in
+    ``out`` is removed, so that nothing deployable is left there."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summ = _write_json(out / SUMMARY_FILE, result.summary())
+    for name in TRAJECTORY_FILES:
+        (out / name).unlink(missing_ok=True)
+    return summ
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> Path:
+    """Write ``data`` to ``path`` atomically (a temporary file, then a rename)."""
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=float))
+    os.replace(tmp, path)
+    return path
 
 
 def parse_q0(values: list[float] | None, plan: PlanConfig) -> np.ndarray | None:
@@ -354,9 +369,9 @@ def main(argv: list[str] | None = None) -> int:
         obj = parse_object(args.object)
         q0 = parse_q0(args.q0, plan)
         result = plan_throw(args.checkpoint, tuple(args.target), obj, q0, plan, env_ov, progress=sys.stderr.isatty())
-    except (FileNotFoundError, ValueError, ConfigError) as err:
+    except EXPECTED_ERRORS as err:
         print(f"error: {err}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     print(_report(result))
     if args.plot is not None:
         from np_throw.planning.throw_figure import plot_throw
@@ -369,6 +384,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {err}", file=sys.stderr)
     if result.chosen is None:
         print(str(SafetyError(result.best.violations)), file=sys.stderr)
+        if args.out is not None:
+            print(f"wrote {withdraw(result, args.out)} (not exported; no trajectory left in {args.out})",
+                  file=sys.stderr)
         return 1
     if args.out is not None:
         paths = export(result, args.out)

@@ -1,0 +1,19 @@
+"""What every command line does with an expected failure (a bad config, file, checkpoint, disk
+or permission): one line ``error: ...`` naming the file, field or line, and exit status 2."""
+
+from __future__ import annotations
+
+import sys
+from typing import NoReturn
+
+from np_throw.checkpoint import CheckpointError
+from np_throw.config import ConfigError
+
+EXIT_BAD_INPUT = 2
+EXPECTED_ERRORS = (ConfigError, CheckpointError, FileNotFoundError, ValueError, OSError)
+
+
+def fail(err: BaseException | str) -> NoReturn:
+    """Print ``error: <err>`` to stderr and exit with status 2."""
+    print(f"error: {err}", file=sys.stderr)
+    sys.exit(EXIT_BAD_INPUT)
