@@ -14,21 +14,25 @@ REQUIRED_KEYS = ("actor", "config")
 
 
 class CheckpointError(ValueError):
-    """A checkpoint is missing, unreadable, cut short or not an np_throw checkpoint."""
+    """A checkpoint is missing, unreadable, cut short, not an np_throw checkpoint, or does not fit."""
+
+
+class UnreadableCheckpoint(CheckpointError):
+    """The file is missing, empty, cut short or not a checkpoint at all."""
 
 
 def read_checkpoint(path: str | Path, required: tuple[str, ...] = REQUIRED_KEYS) -> dict[str, Any]:
     """The checkpoint at ``path`` (on the CPU), checked for the ``required`` keys."""
     p = Path(path)
     if not p.is_file():
-        raise CheckpointError(f"checkpoint not found: {p}")
+        raise UnreadableCheckpoint(f"checkpoint not found: {p}")
     if p.stat().st_size == 0:
-        raise CheckpointError(f"{p}: the checkpoint is empty (a write that did not finish?)")
+        raise UnreadableCheckpoint(f"{p}: the checkpoint is empty (a write that did not finish?)")
     try:
         ck = torch.load(p, map_location="cpu", weights_only=False)
     except (pickle.UnpicklingError, EOFError, zipfile.BadZipFile, RuntimeError, OSError, AttributeError,
             ModuleNotFoundError, UnicodeDecodeError, ValueError) as err:
-        raise CheckpointError(f"{p}: not a readable checkpoint (cut short or another kind of file: "
+        raise UnreadableCheckpoint(f"{p}: not a readable checkpoint (cut short or another kind of file: "
                               f"{type(err).__name__}: {str(err)[:200]})") from None
     missing = [k for k in required if not isinstance(ck, dict) or k not in ck]
     if missing:

@@ -31,6 +31,8 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
+from np_throw.checkpoint import CheckpointError, UnreadableCheckpoint, load_module_state, read_checkpoint
+from np_throw.cli import EXPECTED_ERRORS, fail
 from np_throw.config import to_dict
 from np_throw.curriculum import Curriculum
 from np_throw.envs import make_env, vecnorm_of
@@ -43,6 +45,7 @@ from np_throw.train_config import Config, load_config, staged_reward
 # PPO update 20-35 % faster in a measurement on a 2-core machine of this kind. They must be
 # set before the process starts, so main() re-executes itself once with them.
 MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "68719476736", "MALLOC_TOP_PAD_": "1073741824"}
+TMP_SUFFIX = ".tmp"  # a file being written; renamed into place when complete
 PROGRESS_COLUMNS = [
     "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
     "success_rate", "mean_error_m", "loss_objective", "loss_critic", "loss_entropy", "kl", "entropy", "lr",
@@ -110,21 +113,32 @@ class Trainer:
         }
 
     def save(self, name: str) -> Path:
-        """Write ``<run_dir>/<name>`` atomically."""
+        """Write ``<run_dir>/<name>`` atomically (a temporary file, then a rename: a write that
+        fails, e.g. on a full disk, leaves the previous checkpoint and no temporary file)."""
         path = self.run_dir / name
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        torch.save(self.state(), tmp)
-        os.replace(tmp, path)
+        tmp = path.with_suffix(TMP_SUFFIX)
+        try:
+            torch.save(self.state(), tmp)
+            os.replace(tmp, path)
+        except BaseException as err:
+            tmp.unlink(missing_ok=True)
+            if isinstance(err, OSError):
+                raise OSError(err.errno, f"writing the checkpoint {path} failed: {err.strerror}") from err
+            raise
         return path
 
     def load(self, path: Path) -> None:
-        """Restore networks, optimizer, normalization, counters and random-number streams."""
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-        self.actor.load_state_dict(ck["actor"])
-        self.critic.load_state_dict(ck["critic"])
+        """Restore networks, optimizer, normalization, counters and random-number streams; a
+        CheckpointError naming the file when it is unreadable or does not fit this run."""
+        ck = read_checkpoint(path, ("actor", "critic", "iteration", "frames", "wall", "lr", "best_success"))
+        load_module_state(self.actor, ck["actor"], path, "actor")
+        load_module_state(self.critic, ck["critic"], path, "critic")
         if "optim" in ck:
-            self.optim.load_state_dict(ck["optim"])
+            try:
+                self.optim.load_state_dict(ck["optim"])
+            except (ValueError, KeyError) as err:
+                raise CheckpointError(f"{path}: its optimizer state does not fit this run ({err})") from None
         else:  # a shipped checkpoint (checkpoints/) keeps no optimizer state
             print(f"{path}: no optimizer state, Adam starts afresh", flush=True)
         vn = vecnorm_of(self.env)
@@ -337,35 +351,64 @@ class Trainer:
         self.save("latest.pt")
 
 
-def prepare_run_dir(run_dir: Path, cfg: Config, resume: bool, overrides: list[str] | None = None) -> Config:
-    """Create the run dir and write config.yaml; on resume, reuse the saved config with the
-    command line's overrides on top (e.g. a larger ``train.total_frames``)."""
+def write_config(run_dir: Path, cfg: Config) -> None:
+    """Write the run's resolved ``config.yaml`` (atomically)."""
     run_dir.mkdir(parents=True, exist_ok=True)
+    tmp = run_dir / f"config{TMP_SUFFIX}"
+    tmp.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    os.replace(tmp, run_dir / "config.yaml")
+
+
+def resume_trainer(run_dir: Path, overrides: list[str] | None = None) -> Trainer:
+    """A Trainer continuing the run in ``run_dir`` from ``latest.pt``, with the command line's
+    overrides on top of the saved config (e.g. a larger ``train.total_frames``). Nothing on disk
+    changes until the checkpoint has loaded into networks built from that config; a run killed
+    before its first checkpoint starts over from its saved config."""
     cfg_path = run_dir / "config.yaml"
-    if resume:
-        if not (run_dir / "latest.pt").is_file():
-            raise SystemExit(f"--resume: no checkpoint {run_dir / 'latest.pt'}")
-        cfg = load_config(cfg_path, overrides)
-        cfg_path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    if not cfg_path.is_file():
+        raise FileNotFoundError(f"--resume: {run_dir} holds no run (no {cfg_path.name})")
+    cfg = load_config(cfg_path, overrides)
+    for stale in run_dir.glob(f"*{TMP_SUFFIX}"):  # a write the last run did not finish
+        stale.unlink()
+    trainer = Trainer(cfg, run_dir)
+    latest = run_dir / "latest.pt"
+    if latest.is_file():
+        try:
+            trainer.load(latest)
+        except UnreadableCheckpoint as err:
+            best = run_dir / "best.pt"
+            hint = f"; {best} may be intact: copy it to {latest} to resume from it" if best.is_file() else ""
+            raise UnreadableCheckpoint(f"{err}{hint}") from None
+        print(f"resumed at iteration {trainer.iteration}, {trainer.frames} frames")
     else:
-        if (run_dir / "progress.csv").exists():
-            raise SystemExit(f"{run_dir} already holds a run: pass --resume or choose another --run-dir")
-        cfg_path.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
-    return cfg
+        print(f"{run_dir}: no checkpoint yet, starting over from its config.yaml")
+    trim_progress(run_dir, trainer.iteration)
+    write_config(run_dir, cfg)
+    return trainer
 
 
 def trim_progress(run_dir: Path, iteration: int) -> None:
-    """Drop progress rows written after the checkpoint (a run killed between the two)."""
+    """Drop progress rows written after the checkpoint (a run killed between the two) and a
+    torn last line (a run killed while writing it)."""
     path = run_dir / "progress.csv"
-    if path.exists():
-        df = pd.read_csv(path)
-        df[df["iteration"] <= iteration].to_csv(path, index=False)
+    if not path.exists():
+        return
+    text = path.read_text()
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    lines = text.splitlines(keepends=True)
+    if len(lines) <= 1:
+        path.unlink()
+        return
+    path.write_text(text)
+    df = pd.read_csv(path)
+    df[df["iteration"] <= iteration].to_csv(path, index=False)
 
 
 def main(argv: list[str] | None = None) -> None:
     """Parse the command line and train."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", type=Path, default=None, help="YAML with env: and train: sections")
+    p.add_argument("--config", default=None, help="YAML with env: and train: sections, or a shipped config's name")
     p.add_argument("--run-dir", type=Path, default=None, help="default runs/<config name>")
     p.add_argument("--resume", action="store_true", help="continue from <run_dir>/latest.pt")
     p.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.lr=3e-4 env.sim.timestep=0.002")
@@ -373,15 +416,24 @@ def main(argv: list[str] | None = None) -> None:
     if argv is None and not all(k in os.environ for k in MALLOC_ENV):
         os.environ.update(MALLOC_ENV)
         os.execv(sys.executable, [sys.executable, "-m", "np_throw.train", *sys.argv[1:]])
-    cfg = load_config(args.config, args.overrides)
-    run_dir = args.run_dir or Path("runs") / (args.config.stem if args.config else "paper")
-    cfg = prepare_run_dir(run_dir, cfg, args.resume, args.overrides)
-    trainer = Trainer(cfg, run_dir)
-    if args.resume:
-        trainer.load(run_dir / "latest.pt")
-        trim_progress(run_dir, trainer.iteration)
-        print(f"resumed at iteration {trainer.iteration}, {trainer.frames} frames")
-    trainer.run()
+    try:
+        if args.resume:
+            if args.run_dir is None or args.config is not None:
+                raise ValueError("--resume continues the config.yaml of --run-dir: give --run-dir, not --config "
+                                 "(change values with section.key=value overrides)")
+            run_dir = args.run_dir
+            trainer = resume_trainer(run_dir, args.overrides)
+        else:
+            cfg = load_config(args.config, args.overrides)
+            run_dir = args.run_dir or Path("runs") / (Path(args.config).stem if args.config else "paper")
+            if (run_dir / "config.yaml").exists() or (run_dir / "progress.csv").exists():
+                raise ValueError(f"{run_dir} already holds a run: pass --resume or choose another --run-dir")
+            run_dir.mkdir(parents=True, exist_ok=True)
+            trainer = Trainer(cfg, run_dir)
+            write_config(run_dir, cfg)
+        trainer.run()
+    except EXPECTED_ERRORS as err:
+        fail(err)
     print(f"done: {trainer.frames} frames in {trainer.wall:.0f} s; best success {trainer.best_success:.3f}; "
           f"checkpoints in {run_dir}")
 

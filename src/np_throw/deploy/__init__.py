@@ -7,7 +7,14 @@ and the simulated robot of ``--dry-run``.
 """
 
 from np_throw.deploy.robots import SimulatedRobot, UrRtdeRobot, connect
-from np_throw.deploy.streamer import DeployError, MonotonicClock, StreamResult, VirtualClock, stream
+from np_throw.deploy.streamer import (
+    DeployError,
+    MonotonicClock,
+    RefusedBeforeMotion,
+    StreamResult,
+    VirtualClock,
+    stream,
+)
 
-__all__ = ["stream", "StreamResult", "DeployError", "MonotonicClock", "VirtualClock", "UrRtdeRobot",
-           "SimulatedRobot", "connect"]
+__all__ = ["stream", "StreamResult", "DeployError", "RefusedBeforeMotion", "MonotonicClock", "VirtualClock",
+           "UrRtdeRobot", "SimulatedRobot", "connect"]

@@ -1,12 +1,24 @@
 """``python -m np_throw.deploy --trajectory DIR/trajectory.csv --robot-ip IP [--dry-run] [--log FILE]``.
 
-Reads an exported trajectory (``plan --out``), re-checks the joint limits of the safety gate
-(``plan.safety``, np_throw.planning.config), then streams it (see
-:mod:`np_throw.deploy.streamer`). ``--dry-run`` validates and runs the loop against a
-simulated robot on a virtual clock, without a robot or ur_rtde. The measured run is written
-to ``--log`` (default: ``robot_log.csv`` beside the trajectory) in the project's robot-log
-layout (``np_throw.ur5e.ROBOT_LOG_COLUMNS``), which ``python -m np_throw.sysid`` reads.
-Exit status: 0 completed, 1 refused or aborted (the robot stopped), 2 bad input, 130 Ctrl-C.
+Streams an exported trajectory (``plan --out``) to the robot, after checks that nothing the
+safety gate did not pass reaches it:
+
+1. the trajectory is the one the gate passed: ``summary.json`` beside it says it was exported
+   and holds its sha256 (a refused plan, a hand-edited file or a file from elsewhere is refused;
+   ``--unplanned`` streams a hand-made one after the checks below alone);
+2. the kinematic gate again: joint position, velocity and acceleration limits (exact; only the
+   acceleration of a CSV, a finite difference, gets ``deploy.derived_accel_slack``), continuity
+   (each row's q step is the integral of its qd), the commanded end-effector speed and the
+   clearance of the arm and tray to the stand and the floor, on the model of ``env:`` in
+   ``--config`` (default: the paper's);
+3. the stream's rate and rest at both ends (``np_throw.deploy.streamer``).
+
+``--dry-run`` runs the loop against a simulated robot on a virtual clock, without a robot or
+ur_rtde. The measured run is written to ``--log`` (default: ``robot_log.csv`` beside the
+trajectory) in the project's robot-log layout (``np_throw.ur5e.ROBOT_LOG_COLUMNS``), which
+``python -m np_throw.sysid`` reads.
+Exit status: 0 completed, 1 refused (the robot did not move) or aborted (the robot was
+stopped), 2 bad input, 130 Ctrl-C.
 """
 
 from __future__ import annotations
@@ -14,16 +26,58 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 
-from np_throw.config import ConfigError, check_sections, load_section
+import numpy as np
+
+from np_throw.cli import EXIT_BAD_INPUT, EXPECTED_ERRORS
+from np_throw.config import check_sections, load_section
 from np_throw.deploy.config import DeployConfig
 from np_throw.deploy.robots import SimulatedRobot, connect
-from np_throw.deploy.streamer import DeployError, MonotonicClock, VirtualClock, stream
+from np_throw.deploy.streamer import DeployError, MonotonicClock, RefusedBeforeMotion, VirtualClock, stream
+from np_throw.envs.config import EnvConfig, load_env_config
 from np_throw.planning.config import PlanConfig
-from np_throw.planning.safety import check_joints
-from np_throw.ur5e import read_trajectory
+from np_throw.planning.geometry import ThrowGeometry
+from np_throw.planning.safety import Violation, check_clearance, check_ee_speed, check_joints
+from np_throw.ur5e import SUMMARY_FILE, Trajectory, file_sha256, read_trajectory, ur_to_planar
+
+EXIT_REFUSED = 1
+
+
+def seal_problem(path: Path) -> str | None:
+    """Why ``path`` is not a trajectory the safety gate exported (None: it is): no summary.json
+    beside it, a summary of a refused plan, or a file whose sha256 the summary does not hold."""
+    summary = path.parent / SUMMARY_FILE
+    if not summary.is_file():
+        return f"no {SUMMARY_FILE} beside {path}: not exported by plan (pass --unplanned to stream it anyway)"
+    try:
+        data = json.loads(summary.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        return f"{summary}: not readable ({err})"
+    if not data.get("exported", False):
+        return f"{summary} says this plan was refused by the safety gate (nothing was exported)"
+    sealed = data.get("trajectory", {}).get("sha256", {}).get(path.name)
+    if sealed is None:
+        return f"{summary} holds no sha256 of {path.name} (an export of an older version: plan it again)"
+    if sealed != file_sha256(path):
+        return f"{path} is not the file the safety gate passed (its sha256 differs from {summary}'s)"
+    return None
+
+
+def kinematic_gate(traj: Trajectory, plan: PlanConfig, env: EnvConfig, accel_tolerance: float | None
+                   ) -> list[Violation]:
+    """The checks of the safety gate that need no simulation: joints, continuity, the commanded
+    end-effector speed and the clearance of the arm and the tray (not the object)."""
+    out = check_joints(traj, plan.safety, accel_tolerance)
+    geom = ThrowGeometry(env, [g for g in plan.clearance_pairs if g != "object"])
+    q = ur_to_planar(traj.q, plan)
+    out += check_ee_speed(traj.time, geom.ee_speed(q, traj.qd[:, 1:4]), plan.safety, "commanded")
+    out += check_clearance(geom.clearance(traj.time, q), plan.safety)
+    held = np.abs(traj.q[:, [0, 4, 5]] - np.asarray(plan.ur_held)).max()
+    if held > plan.safety.continuity_tolerance:
+        out.append(Violation("joint_position", "base, wrist_2, wrist_3 (held joints)", float(held),
+                             plan.safety.continuity_tolerance, float("nan")))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,32 +86,33 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trajectory", type=Path, required=True, help="trajectory.csv or .npz from plan --out")
     p.add_argument("--robot-ip", default=None, help="the robot's address (not needed with --dry-run)")
     p.add_argument("--dry-run", action="store_true", help="validate and simulate; no robot")
+    p.add_argument("--unplanned", action="store_true",
+                   help="stream a trajectory without plan's summary.json (after the kinematic gate)")
     p.add_argument("--log", type=Path, default=None, help="measured run CSV (default: beside the trajectory)")
-    p.add_argument("--config", default=None, help="YAML with plan: and deploy: sections (default: the defaults)")
+    p.add_argument("--config", default=None, help="YAML with env:, plan: and deploy: sections (default: the defaults)")
     p.add_argument("overrides", nargs="*", help="deploy.key=value or plan.safety.key=value")
     args = p.parse_args(argv)
     try:
         check_sections(args.overrides, ("deploy", "plan"), "deploy")
         cfg = load_section(DeployConfig, "deploy", args.config, args.overrides)
         plan = load_section(PlanConfig, "plan", args.config, args.overrides)
+        env = load_env_config(args.config)
         if not args.dry_run and not args.robot_ip:
             raise ValueError("--robot-ip: needed unless --dry-run")
         traj = read_trajectory(args.trajectory)
-    except (FileNotFoundError, ValueError, ConfigError) as err:
+    except EXPECTED_ERRORS as err:
         print(f"error: {err}", file=sys.stderr)
-        return 2
-    safety = plan.safety
-    if traj.derived:  # accelerations are finite differences of qd: allow their sampling error
-        safety = replace(safety, tolerance=max(safety.tolerance, cfg.derived_accel_slack))
-    violations = check_joints(traj, safety)
+        return EXIT_BAD_INPUT
+    problem = seal_problem(args.trajectory)
+    if problem is not None and not args.unplanned:
+        print(f"refused (the robot did not move): {problem}", file=sys.stderr)
+        return EXIT_REFUSED
+    violations = kinematic_gate(traj, plan, env, cfg.derived_accel_slack if traj.derived else None)
     if violations:
-        print("refused: the trajectory breaks the safety gate's joint limits:\n  "
+        print("refused (the robot did not move): the trajectory breaks the safety gate:\n  "
               + "\n  ".join(str(v) for v in violations), file=sys.stderr)
-        return 1
-    summary = args.trajectory.parent / "summary.json"
-    if summary.is_file() and not json.loads(summary.read_text()).get("exported", False):
-        print(f"refused: {summary} says this trajectory was not exported by the safety gate", file=sys.stderr)
-        return 1
+        return EXIT_REFUSED
+
     log = args.log or args.trajectory.parent / ("robot_log_dry_run.csv" if args.dry_run else "robot_log.csv")
     if args.dry_run:
         robot = SimulatedRobot(traj.q[0], 1.0 / cfg.rate)
@@ -76,9 +131,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"interrupted: the robot was stopped; partial log in {log}", file=sys.stderr)
         return 130
+    except RefusedBeforeMotion as err:
+        print(f"refused (the robot did not move): {err}", file=sys.stderr)
+        return EXIT_REFUSED
     except (DeployError, RuntimeError) as err:
-        print(f"aborted: {err}; the robot was stopped; log in {log}", file=sys.stderr)
-        return 1
+        where = f"log in {log}" if log.is_file() else "no log was written"
+        print(f"aborted: {err}; the robot was stopped; {where}", file=sys.stderr)
+        return EXIT_REFUSED
     finally:
         robot.close()
     print(f"{res.status}: {res.samples_sent} samples sent, max tracking error {res.max_tracking_error:.4f} rad, "

@@ -30,6 +30,10 @@ class DeployError(RuntimeError):
     """The run was refused or aborted; the message says why."""
 
 
+class RefusedBeforeMotion(DeployError):
+    """The trajectory was refused before the robot was commanded at all."""
+
+
 class Robot(Protocol):
     """What the loop needs from a robot (UR joint order, rad, rad/s)."""
 
@@ -98,9 +102,10 @@ def stream(traj: Trajectory, robot: Robot, cfg: DeployConfig, clock: Clock | Non
     cfg.validate()
     clock = clock or MonotonicClock()
     if abs(traj.rate - cfg.rate) > 1e-6 * cfg.rate:
-        raise DeployError(f"--trajectory: sampled at {traj.rate:g} Hz, the loop runs at deploy.rate {cfg.rate:g} Hz")
+        raise RefusedBeforeMotion(f"--trajectory: sampled at {traj.rate:g} Hz, the loop runs at "
+                                  f"deploy.rate {cfg.rate:g} Hz")
     if np.abs(traj.qd[0]).max() > 1e-9 or np.abs(traj.qd[-1]).max() > 1e-2:
-        raise DeployError("--trajectory: must start at rest and end (nearly) at rest")
+        raise RefusedBeforeMotion("--trajectory: must start at rest and end (nearly) at rest")
     dt = 1.0 / cfg.rate
     robot.move_j(traj.q[0], cfg.start_speed, cfg.start_acceleration)
     off = float(np.abs(np.asarray(robot.actual_q()) - traj.q[0]).max())

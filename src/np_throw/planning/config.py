@@ -21,7 +21,9 @@ class SafetyConfig:
     ee_speed_limit: float = 5.0  # m/s, tray-site speed (commanded and simulated)
     min_clearance: float = 0.0  # m, least distance of tray, object and arm to the stand and floor
     require_success: bool = True  # refuse throws not predicted to succeed (plan --force lifts it)
-    tolerance: float = 1e-6  # relative slack on the joint limits (the integrator clips at them)
+    tolerance: float = 1e-6  # relative slack on the joint limits (float rounding: the integrator clips at them)
+    continuity_tolerance: float = 1e-4  # rad; a row's q step may differ from the integral of its qd by
+    # this much (an exported 500 Hz stream: ~1e-6, the CSV's rounding)
     end_speed: float = 0.01  # rad/s; the stream must end slower than this on every joint (at rest)
 
     def validate(self) -> SafetyConfig:
@@ -33,6 +35,8 @@ class SafetyConfig:
             check(getattr(self, name) > 0, f"plan.safety.{name}", f"must be > 0, got {getattr(self, name)}")
         check(self.tolerance >= 0, "plan.safety.tolerance", f"must be >= 0, got {self.tolerance}")
         check(self.end_speed > 0, "plan.safety.end_speed", f"must be > 0, got {self.end_speed}")
+        check(self.continuity_tolerance > 0, "plan.safety.continuity_tolerance",
+              f"must be > 0, got {self.continuity_tolerance}")
         return self
 
 

@@ -17,9 +17,9 @@ from np_throw.planning.config import SafetyConfig
 from np_throw.planning.geometry import ClearanceTrace
 from np_throw.ur5e import UR_JOINTS, Trajectory
 
-LIMITS = ("joint_position", "joint_velocity", "joint_acceleration", "ee_speed", "clearance", "success")
-UNITS = {"joint_position": "rad", "joint_velocity": "rad/s", "joint_acceleration": "rad/s^2", "ee_speed": "m/s",
-         "clearance": "m", "success": "m"}
+LIMITS = ("joint_position", "joint_velocity", "joint_acceleration", "continuity", "ee_speed", "clearance", "success")
+UNITS = {"joint_position": "rad", "joint_velocity": "rad/s", "joint_acceleration": "rad/s^2", "continuity": "rad",
+         "ee_speed": "m/s", "clearance": "m", "success": "m"}
 
 
 @dataclass
@@ -40,6 +40,9 @@ class Violation:
                     f"at t = {self.time:.3f} s")
         if self.limit == "success":
             return f"success: not predicted to succeed ({self.where}, error {self.value:.3f} {u})"
+        if self.limit == "continuity":
+            return (f"continuity: {self.where} moves {self.value:.4f} {u} more than its velocity integrates to "
+                    f"(limit {self.bound:.4f} {u}) at t = {self.time:.3f} s")
         return (f"{self.limit.replace('_', ' ')} limit: {self.where} reaches {self.value:.3f} {u} "
                 f"(limit {self.bound:.3f} {u}), first exceeded at t = {self.time:.3f} s")
 
@@ -70,15 +73,27 @@ def _exceed(limit: str, time: np.ndarray, values: np.ndarray, bound: np.ndarray 
     return out
 
 
-def check_joints(traj: Trajectory, safety: SafetyConfig) -> list[Violation]:
-    """Joint position, velocity and acceleration limits over the whole stream (UR order), and
-    the stream ending at rest (``end_speed``)."""
+def check_joints(traj: Trajectory, safety: SafetyConfig, accel_tolerance: float | None = None) -> list[Violation]:
+    """Joint position, velocity and acceleration limits over the whole stream (UR order), its
+    continuity (``check_continuity``) and the stream ending at rest (``end_speed``). The limits
+    are exact up to ``safety.tolerance`` (float rounding); ``accel_tolerance`` widens only the
+    acceleration check, for accelerations estimated by finite differences."""
     t, tol = traj.time, safety.tolerance
+    acc_tol = tol if accel_tolerance is None else max(tol, accel_tolerance)
     end = _exceed("joint_velocity", t[-1:], traj.qd[-1:], safety.end_speed, 0.0,
                   tuple(f"{j} at the end (not at rest)" for j in UR_JOINTS))
     return (_exceed("joint_position", t, traj.q, np.asarray(safety.q_limit), tol, UR_JOINTS)
             + _exceed("joint_velocity", t, traj.qd, safety.qd_limit, tol, UR_JOINTS)
-            + _exceed("joint_acceleration", t, traj.qdd, safety.qdd_limit, tol, UR_JOINTS) + end)
+            + _exceed("joint_acceleration", t, traj.qdd, safety.qdd_limit, acc_tol, UR_JOINTS)
+            + check_continuity(traj, safety) + end)
+
+
+def check_continuity(traj: Trajectory, safety: SafetyConfig) -> list[Violation]:
+    """Each row's position step against the trapezoidal integral of its velocities: a jump, a
+    spike or a hand-edited row moves q by more than ``safety.continuity_tolerance``."""
+    dt = np.diff(traj.time)[:, None]
+    gap = np.diff(traj.q, axis=0) - dt * 0.5 * (traj.qd[1:] + traj.qd[:-1])
+    return _exceed("continuity", traj.time[1:], gap, safety.continuity_tolerance, 0.0, UR_JOINTS)
 
 
 def check_ee_speed(time: np.ndarray, speed: np.ndarray, safety: SafetyConfig, source: str) -> list[Violation]:

@@ -11,12 +11,13 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from np_throw.config import ConfigError, load_section
+from np_throw.cli import EXPECTED_ERRORS
+from np_throw.config import load_section
 from np_throw.envs.config import PLANAR_JOINTS
 from np_throw.planning.config import PlanConfig
 from np_throw.sysid.config import SysidRun, load_sysid_run
 from np_throw.sysid.logs import LogError, RobotLog, read_log, write_hardware_log
-from np_throw.ur5e import TRAJECTORY_COLUMNS
+from np_throw.ur5e import TRAJECTORY_COLUMNS, file_sha256
 
 
 def parse_inject(items: list[str]) -> list[dict]:
@@ -36,12 +37,29 @@ def parse_inject(items: list[str]) -> list[dict]:
 
 
 def _read_logs(paths: list[str]) -> list[RobotLog]:
+    """The logs of ``paths`` (files, or directories of CSVs); says which directories held none,
+    and refuses a log given twice (it would be both training and held-out data)."""
     files: list[Path] = []
     for p in paths:
         path = Path(p)
-        files += sorted(path.glob("*.csv")) if path.is_dir() else [path]
+        if path.is_dir():
+            found = sorted(path.glob("*.csv"))
+            if not found:
+                print(f"skipped {path}: no CSV files in it", file=sys.stderr)
+            files += found
+        else:
+            files.append(path)
     if not files:
         raise LogError(f"no CSV files in {paths}")
+    seen: dict[str, Path] = {}
+    for f in files:
+        if not f.is_file():
+            continue  # read_log names it
+        key = file_sha256(f)
+        if key in seen:
+            raise LogError(f"{f}: the same log as {seen[key]} (given twice, it would count as training and "
+                           "held-out data)")
+        seen[key] = f
     return [read_log(f) for f in files]
 
 
@@ -165,7 +183,7 @@ def main(argv: list[str] | None = None) -> None:
                                  [o for o in args.overrides if o.startswith("plan.")])
         {"excite": cmd_excite, "fit": cmd_fit, "diagnose": cmd_diagnose,
          "diagnose-throws": cmd_diagnose_throws}[args.command](args, cfg)
-    except (LogError, ConfigError, ValueError, FileNotFoundError) as err:
+    except (LogError, *EXPECTED_ERRORS) as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
 

@@ -25,6 +25,8 @@ import numpy as np
 from np_throw.ur5e import N_UR, ROBOT_LOG_COLUMNS
 
 HARDWARE_HEADER = ("Time", "gtPos", "gtVel", "cmdPos", "cmdVel", "cmdJerk")
+Q_PLAUSIBLE = 2 * math.pi + 0.1  # rad: a UR joint turns +-360 degrees; beyond is a corrupt value
+QD_PLAUSIBLE = 2 * math.pi  # rad/s: twice the UR5e's fastest joint; beyond is a corrupt value
 
 
 class LogError(ValueError):
@@ -108,7 +110,7 @@ def _read_hardware(path: Path, rows: list[list[str]]) -> RobotLog:
     a = np.array(data, dtype=np.float64).reshape(-1, width)
     _check_time(path, a[:, 0], lines)
     blocks = [a[:, 1 + k * N_UR:1 + (k + 1) * N_UR] for k in range(5)]
-    return RobotLog(str(path), a[:, 0], blocks[0], blocks[1], blocks[2], blocks[3], blocks[4])
+    return _plausible(RobotLog(str(path), a[:, 0], blocks[0], blocks[1], blocks[2], blocks[3], blocks[4]), lines)
 
 
 def _read_named(path: Path, header: tuple[str, ...], rows: list[list[str]]) -> RobotLog:
@@ -131,7 +133,21 @@ def _read_named(path: Path, header: tuple[str, ...], rows: list[list[str]]) -> R
     def block(prefix: str) -> np.ndarray:
         return np.stack([col[f"{prefix}_{j}"] for j in range(N_UR)], axis=1)
 
-    return RobotLog(str(path), col["time"], block("q_meas"), block("qd_meas"), block("q_cmd"), block("qd_cmd"))
+    return _plausible(RobotLog(str(path), col["time"], block("q_meas"), block("qd_meas"), block("q_cmd"),
+                               block("qd_cmd")), lines)
+
+
+def _plausible(log: RobotLog, lines: list[int]) -> RobotLog:
+    """``log``, or a LogError naming the line and column of the first joint angle beyond
+    ``Q_PLAUSIBLE`` or speed beyond ``QD_PLAUSIBLE`` (a corrupt value would dominate any fit)."""
+    for name, values, bound in (("q_meas", log.q_meas, Q_PLAUSIBLE), ("q_cmd", log.q_cmd, Q_PLAUSIBLE),
+                                ("qd_meas", log.qd_meas, QD_PLAUSIBLE), ("qd_cmd", log.qd_cmd, QD_PLAUSIBLE)):
+        bad = np.abs(values) > bound
+        if bad.any():
+            k, j = np.unravel_index(int(np.argmax(bad)), bad.shape)
+            raise LogError(f"{log.path}:{lines[k]}: {name}_{j} = {values[k, j]:.6g} is beyond a UR joint's "
+                           f"range (|value| <= {bound:.3g}): a corrupt value, not a measurement")
+    return log
 
 
 def write_hardware_log(path: str | Path, log: RobotLog) -> None:
