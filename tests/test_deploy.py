@@ -169,7 +169,7 @@ def test_close_stops_script_and_disconnects():
 
 def test_cli_dry_run_writes_the_log(tmp_path, capsys):
     csv, _ = write_trajectory(swing(), tmp_path)
-    assert main(["--trajectory", str(csv), "--dry-run"]) == 0
+    assert main(["--trajectory", str(csv), "--dry-run", "--unplanned"]) == 0
     log = read_robot_log(tmp_path / "robot_log_dry_run.csv")
     assert len(log) == len(swing())
     assert "completed" in capsys.readouterr().out
@@ -178,9 +178,9 @@ def test_cli_dry_run_writes_the_log(tmp_path, capsys):
 def test_cli_refuses_a_trajectory_over_the_velocity_limit(tmp_path, capsys):
     fast = swing(duration=0.25, amp=0.4)  # peak qd = A w = 10 rad/s
     csv, _ = write_trajectory(fast, tmp_path)
-    assert main(["--trajectory", str(csv), "--dry-run"]) == 1
+    assert main(["--trajectory", str(csv), "--dry-run", "--unplanned"]) == 1
     err = capsys.readouterr().err
-    assert "joint velocity limit" in err and "elbow" in err
+    assert "joint velocity limit" in err and "elbow" in err and "did not move" in err
     assert not (tmp_path / "robot_log_dry_run.csv").exists()
 
 

@@ -284,7 +284,8 @@ def test_cli_refuses_with_the_limit_and_time(tmp_path, capsys):
     out = tmp_path / "plan"
     code = main(["--checkpoint", str(CHECKPOINT), "--target", "2.0", "0.15", "--object", "wood_block",
                  "--candidates", "2", "--out", str(out), "--ee-speed-limit", "0.5"])
-    assert code == 1 and not out.exists()
+    assert code == 1 and sorted(p.name for p in out.iterdir()) == ["summary.json"]  # nothing deployable
+    assert json.loads((out / "summary.json").read_text())["exported"] is False
     err = capsys.readouterr().err
     assert "export refused" in err and "ee speed limit" in err and "t = " in err
 

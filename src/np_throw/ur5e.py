@@ -158,16 +158,14 @@ def read_trajectory(path: str | Path) -> Trajectory:
     if path.suffix == ".npz":
         try:
             with np.load(path, allow_pickle=False) as z:
-                missing = [k for k in ("time", "q", "qd") if k not in z.files]
-                if missing:
-                    raise ValueError(f"{path}: missing arrays {missing}")
-                time, q, qd = (np.asarray(z[k], dtype=np.float64) for k in ("time", "q", "qd"))
-                qdd = np.asarray(z["qdd"], dtype=np.float64) if "qdd" in z.files else None
-                jerk = np.asarray(z["jerk"], dtype=np.float64) if "jerk" in z.files else None
-        except (OSError, zipfile.BadZipFile, EOFError) as err:
+                arrays = {k: np.asarray(z[k], dtype=np.float64) for k in z.files if k != "columns"}
+        except (OSError, ValueError, zipfile.BadZipFile, EOFError, AttributeError) as err:
             raise ValueError(f"{path}: not a trajectory .npz ({type(err).__name__}: {str(err)[:120]})") from None
-        except AttributeError:  # np.load returned a plain array: an .npy, not an .npz
-            raise ValueError(f"{path}: not a trajectory .npz (a single array)") from None
+        missing = [k for k in ("time", "q", "qd") if k not in arrays]
+        if missing:
+            raise ValueError(f"{path}: missing arrays {missing}")
+        time, q, qd = arrays["time"], arrays["q"], arrays["qd"]
+        qdd, jerk = arrays.get("qdd"), arrays.get("jerk")
     else:
         try:
             df = pd.read_csv(path)
