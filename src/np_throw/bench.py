@@ -25,6 +25,7 @@ import mujoco.batch
 import numpy as np
 import torch
 
+from np_throw.cli import run_main
 from np_throw.envs import ThrowEnv, make_env
 from np_throw.envs.config import EnvConfig, load_env_config
 from np_throw.envs.physics import CTRL_SPEC
@@ -170,4 +171,4 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)

@@ -4,7 +4,8 @@ or permission): one line ``error: ...`` naming the file, field or line, and exit
 from __future__ import annotations
 
 import sys
-from typing import NoReturn
+from collections.abc import Callable
+from typing import Any, NoReturn
 
 from np_throw.checkpoint import CheckpointError
 from np_throw.config import ConfigError
@@ -17,3 +18,11 @@ def fail(err: BaseException | str) -> NoReturn:
     """Print ``error: <err>`` to stderr and exit with status 2."""
     print(f"error: {err}", file=sys.stderr)
     sys.exit(EXIT_BAD_INPUT)
+
+
+def run_main(main: Callable[[], Any]) -> None:
+    """Run a command's ``main()``, turning an expected failure into ``fail``."""
+    try:
+        main()
+    except EXPECTED_ERRORS as err:
+        fail(err)

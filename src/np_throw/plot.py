@@ -18,6 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from np_throw.cli import run_main  # noqa: E402
+
 # The paper's headline (Sec. V: ~99 % after 1000 epochs, 2.62e8 frames, a little over an hour on
 # an RTX 4090 laptop GPU) and the 2-core goal of the training issue (95 % within 2 hours).
 PAPER = {"success": 99.0, "frames": 2.62e8, "wall_min": 60.0}
@@ -86,12 +88,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--reference", action="store_true",
                    help="draw the paper's ~99 %% (2.62e8 frames, ~1 h on a GPU) and the 95 %%-in-2-h CPU goal")
     args = p.parse_args(argv)
-    try:
-        path = plot_runs(args.runs, args.out or args.runs[0], args.reference)
-    except FileNotFoundError as err:
-        raise SystemExit(f"error: {err}") from err
-    print(f"wrote {path}")
+    print(f"wrote {plot_runs(args.runs, args.out or args.runs[0], args.reference)}")
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+from np_throw.cli import run_main
 from np_throw.train import Trainer
 from np_throw.train_config import load_config
 
@@ -107,4 +108,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)

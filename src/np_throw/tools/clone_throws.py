@@ -23,6 +23,7 @@ import pandas as pd
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from np_throw.cli import run_main
 from np_throw.envs import POLICY_KEYS
 from np_throw.envs.scripted import BRAKE_STEPS, SEGMENT_STEPS, run_profile
 from np_throw.rollout import Policy, config_init, read_configs
@@ -120,4 +121,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)

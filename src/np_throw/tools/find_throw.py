@@ -36,6 +36,7 @@ import pandas as pd
 import torch
 from torchrl.envs import TransformedEnv
 
+from np_throw.cli import run_main
 from np_throw.envs import make_env
 from np_throw.envs.config import OBJECT_FIELDS, load_env_config
 from np_throw.envs.sampling import sample_joints, sample_objects, sample_targets
@@ -204,4 +205,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)

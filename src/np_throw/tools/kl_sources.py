@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from np_throw.cli import run_main
 from np_throw.train import Trainer
 from np_throw.train_config import load_config
 
@@ -82,4 +83,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)

@@ -16,6 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from np_throw.cli import run_main
 from np_throw.train import Trainer
 from np_throw.train_config import load_config
 
@@ -68,4 +69,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)

@@ -25,6 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
+from np_throw.cli import run_main
 from np_throw.evaluate import evaluate  # noqa: E402
 
 BANDS_M = (1.5, 2.0, 2.5, 3.0, 3.5)  # target distance bands (Table I: 1.5-3.5 m)
@@ -87,4 +88,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from np_throw.cli import run_main
 from np_throw.envs import make_env, sampling
 from np_throw.envs.config import load_env_config
 from np_throw.envs.scripted import THROW_SEGMENTS, run_profile
@@ -126,4 +127,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)
