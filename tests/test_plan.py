@@ -36,6 +36,10 @@ def still(n: int = 501, rate: float = 500.0) -> Trajectory:
 
 # ------------------------------------------------------------------ the gate on synthetic arrays
 
+# the synthetic arrays below change q, qd or qdd alone, which breaks continuity too (q no longer the
+# integral of qd); these tests are about the other limits (continuity: tests/test_reliability.py)
+LOOSE = SafetyConfig(continuity_tolerance=10.0)
+
 
 @pytest.mark.parametrize("field,limit,column,joint", [
     ("q", "joint_position", 3, "wrist_1"),
@@ -43,7 +47,7 @@ def still(n: int = 501, rate: float = 500.0) -> Trajectory:
     ("qdd", "joint_acceleration", 1, "shoulder"),
 ])
 def test_gate_refuses_each_joint_limit_naming_joint_and_time(field, limit, column, joint):
-    s = SafetyConfig()
+    s = LOOSE
     traj = still()
     bound = {"q": s.q_limit[column], "qd": s.qd_limit, "qdd": s.qdd_limit}[field]
     getattr(traj, field)[200:210, column] = -1.1 * bound  # from t = 0.4 s
@@ -98,7 +102,7 @@ def test_gate_passes_a_safe_still_trajectory_and_lists_all_refusals():
     speeds = {"commanded": (traj.time, np.zeros(len(traj)))}
     assert gate(traj, SafetyConfig(), ee_speeds=speeds, clearance=None, success=True, error=0.0, crossed=True) == []
     traj.qd[10, 1] = 9.0
-    out = gate(traj, SafetyConfig(), ee_speeds={"commanded": (traj.time, np.full(len(traj), 7.0))}, clearance=None,
+    out = gate(traj, LOOSE, ee_speeds={"commanded": (traj.time, np.full(len(traj), 7.0))}, clearance=None,
                success=False, error=1.0, crossed=False)
     assert {v.limit for v in out} == {"joint_velocity", "ee_speed", "success"}
     assert "export refused" in str(SafetyError(out))
@@ -302,7 +306,7 @@ def test_cli_bad_input_names_the_argument(tmp_path, capsys):
 def test_gate_refuses_a_stream_that_does_not_end_at_rest():
     traj = still()
     traj.qd[-1, 2] = 0.5
-    (v,) = check_joints(traj, SafetyConfig())
+    (v,) = check_joints(traj, LOOSE)
     assert v.limit == "joint_velocity" and "elbow at the end" in v.where and v.time == pytest.approx(1.0)
 
 

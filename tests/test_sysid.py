@@ -181,14 +181,14 @@ def test_hardware_log_round_trip(setup, tmp_path: Path) -> None:
 
 def test_project_log_is_read(tmp_path: Path) -> None:
     t = np.linspace(0, 1, 11)
-    a = np.tile(np.arange(6.0), (11, 1))
-    write_robot_log(tmp_path / "run.csv", t, a, a + 1, a + 2, a + 3)
+    a = np.tile(0.1 * np.arange(6.0), (11, 1))
+    write_robot_log(tmp_path / "run.csv", t, a, a + 0.1, a + 0.2, a + 0.3)
     log = read_log(tmp_path / "run.csv")
-    np.testing.assert_allclose(log.qd_meas, a + 3)
+    np.testing.assert_allclose(log.qd_meas, a + 0.3)
     from np_throw.sysid.dataset import Dataset
 
     ds = Dataset.of([log], 0.001)
-    np.testing.assert_allclose(ds.qd_cmd[0, 0], [2, 3, 4])  # UR joints 1-3 are the planar ones
+    np.testing.assert_allclose(ds.qd_cmd[0, 0], [0.2, 0.3, 0.4])  # UR joints 1-3 are the planar ones
 
 
 @pytest.mark.parametrize("case, pattern", [

@@ -181,24 +181,25 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     return data
 
 
+def override_section(item: str) -> str:
+    """The section an override ``section.key=value`` is for; ConfigError when it names none."""
+    key = item.split("=", 1)[0].strip()
+    head = key.split(".", 1)[0]
+    if head not in SECTIONS or "." not in key:
+        raise ConfigError(f"override {item!r}: expected section.key=value with a section of {list(SECTIONS)}")
+    return head
+
+
 def section_overrides(overrides: list[str] | None, section: str) -> list[str]:
     """The overrides of ``section`` (``section.key=value``) with the section prefix removed; an
     override of a section no owner knows raises ConfigError."""
-    out = []
-    for item in overrides or []:
-        head = item.split("=", 1)[0].strip().split(".", 1)[0]
-        if head not in SECTIONS or "." not in item.split("=", 1)[0]:
-            raise ConfigError(f"override {item!r}: expected section.key=value with a section of {list(SECTIONS)}")
-        if head == section:
-            out.append(item.split(".", 1)[1])
-    return out
+    return [item.split(".", 1)[1] for item in overrides or [] if override_section(item) == section]
 
 
 def check_sections(overrides: list[str] | None, allowed: tuple[str, ...], who: str) -> None:
     """Raise ConfigError for an override whose section ``who`` does not read."""
     for item in overrides or []:
-        head = item.split("=", 1)[0].strip().split(".", 1)[0]
-        if head not in allowed:
+        if override_section(item) not in allowed:
             raise ConfigError(f"override {item!r}: {who} takes {' / '.join(s + '.key=value' for s in allowed)}")
 
 
