@@ -53,8 +53,10 @@ def test_bfloat16_run_checkpoints_and_evaluates_with_its_numerics(tmp_path: Path
     trainer = Trainer(cfg, tmp_path)
     trainer.run()
     assert trainer.iteration == 1
-    env, actor = Policy(tmp_path / "latest.pt").make_env(4, seed=0)
+    env, actor = Policy(tmp_path / "latest.pt", matmul_dtype="bfloat16").make_env(4, seed=0)
     assert actor.module[0].module.body.low == torch.bfloat16
+    _, actor = Policy(tmp_path / "latest.pt", matmul_dtype="float32").make_env(4, seed=0)
+    assert actor.module[0].module.body.low is None
     a = evaluate(tmp_path / "latest.pt", num_configs=6, seed=2, batch=6, progress=False)
     b = evaluate(tmp_path / "latest.pt", num_configs=6, seed=2, batch=6, progress=False)
     assert a["mean_error_m"] == pytest.approx(b["mean_error_m"], rel=1e-6)

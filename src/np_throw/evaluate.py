@@ -70,11 +70,12 @@ def summarize(df: pd.DataFrame) -> dict[str, float]:
 
 def evaluate(checkpoint: str | Path, num_configs: int = 4096, seed: int = 0, out: str | Path | None = None,
              configs: str | Path | None = None, batch: int = 1024, overrides: list[str] | None = None,
-             progress: bool = True) -> dict[str, Any]:
-    """Evaluate ``checkpoint``; write summary.json and episodes.csv under ``out`` if given."""
+             progress: bool = True, matmul_dtype: str | None = None) -> dict[str, Any]:
+    """Evaluate ``checkpoint``; write summary.json and episodes.csv under ``out`` if given.
+    ``matmul_dtype``: the networks' numerics (None: the checkpoint's, or float32 where faster here)."""
     if batch < 1:
         raise ValueError(f"--batch must be >= 1, got {batch}")
-    pol = Policy(checkpoint, overrides)
+    pol = Policy(checkpoint, overrides, matmul_dtype)
     frames = []
     if configs is not None:
         table = read_configs(Path(configs), pol.cfg.env)
@@ -91,7 +92,7 @@ def evaluate(checkpoint: str | Path, num_configs: int = 4096, seed: int = 0, out
         bar.update(n)
     bar.close()
     df = pd.concat(frames, ignore_index=True)
-    summary = {**summarize(df), "checkpoint": str(pol.path), "seed": seed}
+    summary = {**summarize(df), "checkpoint": str(pol.path), "seed": seed, "matmul_dtype": pol.used_dtype}
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
@@ -111,6 +112,8 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--configs", type=Path, default=None, help="CSV of configurations instead of sampling")
     p.add_argument("--batch", type=int, default=1024, help="configurations simulated at once")
+    p.add_argument("--matmul-dtype", choices=["float32", "bfloat16"], default=None,
+                   help="the networks' numerics (default: the checkpoint's, or float32 where that is faster here)")
     p.add_argument("overrides", nargs="*", help="env.key=value changes to the checkpoint's config")
     args = p.parse_args(argv)
     if args.table3:
@@ -118,12 +121,12 @@ def main(argv: list[str] | None = None) -> None:
         return
     try:
         s = evaluate(args.checkpoint, args.num_configs, args.seed, args.out, args.configs, args.batch, args.overrides,
-                     progress=sys.stderr.isatty())
+                     progress=sys.stderr.isatty(), matmul_dtype=args.matmul_dtype)
     except EXPECTED_ERRORS as err:
         fail(err)
     print(f"success rate {100 * s['success_rate']:.1f} % over {s['num_configs']} configurations "
           f"(mean error {s['mean_error_m']:.3f} m, max EE speed {s['mean_max_ee_speed']:.2f} m/s, "
-          f"release at {s['mean_release_time_s']:.2f} s)")
+          f"release at {s['mean_release_time_s']:.2f} s; networks in {s['matmul_dtype']})")
     if args.out:
         print(f"wrote {args.out / 'summary.json'} and {args.out / 'episodes.csv'}")
 

@@ -9,6 +9,7 @@ a second; its figures, the CPU model and its relevant features go into the run's
 
 from __future__ import annotations
 
+import functools
 import platform
 import statistics
 import time
@@ -22,6 +23,7 @@ from np_throw.modules import MATMUL_DTYPES
 
 CPU_FEATURES = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")  # what decides bfloat16's speed
 SLOW_RATIO = 1.5  # an explicit bfloat16 this many times slower than float32 is warned about
+PROBE_ROWS = 4096  # rows of the probe's batch (at most): the update's minibatches are of this order
 
 
 @dataclass
@@ -108,6 +110,21 @@ def probe(hidden: Sequence[int], batch: int, device: torch.device | str = "cpu",
             times.append(time.perf_counter() - t0)
         out[name] = statistics.median(times)
     return out
+
+
+@functools.lru_cache(maxsize=16)
+def _cached_probe(hidden: tuple[int, ...], batch: int, device: str) -> tuple[tuple[str, float], ...]:
+    return tuple(probe(hidden, batch, device).items())
+
+
+def inference_dtype(trained: str, hidden: Sequence[int], batch: int, device: str = "cpu") -> str:
+    """The dtype to run a policy trained in ``trained`` for inference on ``batch`` rows: its own,
+    unless that is bfloat16 and more than ``SLOW_RATIO`` times slower than float32 here (probed
+    once per process), as on a CPU without bfloat16 units: then float32."""
+    if trained != "bfloat16":
+        return "float32"
+    seconds = dict(_cached_probe(tuple(int(h) for h in hidden), int(batch), str(device)))
+    return "float32" if seconds["bfloat16"] > SLOW_RATIO * seconds["float32"] else "bfloat16"
 
 
 def resolve(requested: str, hidden: Sequence[int], batch: int, device: torch.device | str = "cpu") -> Numerics:

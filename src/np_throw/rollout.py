@@ -19,6 +19,7 @@ from np_throw.config import ConfigError, apply_overrides, check_sections
 from np_throw.envs import make_env, vecnorm_of
 from np_throw.envs.config import OBJECT_FIELDS, OBJECT_HEIGHT_MAX, OBJECT_MASS_MAX, TARGET_R, TARGET_Z, EnvConfig
 from np_throw.modules import make_actor
+from np_throw.numerics import inference_dtype
 from np_throw.train_config import Config, config_from_dict
 
 CONFIG_COLUMNS = ["q1", "q2", "q3", "r_t", "z_t", *OBJECT_FIELDS]
@@ -28,7 +29,7 @@ OBS_COLUMNS = [f"{f}_obs" for f in OBJECT_FIELDS]
 class Policy:
     """A trained actor with its env settings and frozen normalization statistics."""
 
-    def __init__(self, checkpoint: str | Path, overrides: list[str] | None = None):
+    def __init__(self, checkpoint: str | Path, overrides: list[str] | None = None, matmul_dtype: str | None = None):
         path = Path(checkpoint)
         self.ck = read_checkpoint(path)
         check_sections(overrides, ("env",), "a trained policy")
@@ -38,12 +39,16 @@ class Policy:
         except ConfigError as err:
             raise ConfigError(f"{path}: its config: {err}") from None
         self.path = path
+        self.matmul_dtype = matmul_dtype  # None: the checkpoint's, or float32 where that is faster here
 
     def make_env(self, num_envs: int, seed: int) -> Any:
         """The trained env stack with frozen statistics, and the actor on it."""
         env = frozen_env(self.cfg.env, num_envs, seed, self.ck.get("vecnorm"))
         t = self.cfg.train
-        actor = make_actor(env, t.actor_hidden, t.init_log_std, matmul_dtype=t.matmul_dtype)
+        trained = self.ck.get("numerics", {}).get("chosen", t.matmul_dtype)  # "auto" runs record their pick
+        dtype = self.matmul_dtype or inference_dtype(trained, t.actor_hidden, num_envs)
+        actor = make_actor(env, t.actor_hidden, t.init_log_std, matmul_dtype=dtype)
+        self.used_dtype = dtype
         load_module_state(actor, self.ck["actor"], self.path, "actor")
         actor.eval()
         return env, actor

@@ -18,6 +18,7 @@ import math
 import os
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,7 @@ from np_throw.envs import make_env, vecnorm_of
 from np_throw.envs.config import load_env_config
 from np_throw.evaluate import FixedConfigsEval
 from np_throw.modules import make_actor, make_critic
+from np_throw.numerics import PROBE_ROWS, resolve
 from np_throw.train_config import Config, load_config, staged_reward
 
 # glibc maps and unmaps big tensors over and over on this machine kind; these made the
@@ -77,8 +79,15 @@ class Trainer:
         self.env = make_env(cfg.env, num_envs=t.num_envs, seed=t.seed)
         if t.reward_scale != 1.0:  # after RewardSum: episode returns are logged unscaled
             self.env.append_transform(RewardScaling(loc=0.0, scale=t.reward_scale))
-        self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device, t.matmul_dtype)
-        self.critic = make_critic(self.env, t.critic_hidden, self.device, t.matmul_dtype)
+        self.numerics = resolve(t.matmul_dtype, t.actor_hidden, min(t.minibatch_size, PROBE_ROWS), self.device)
+        print(self.numerics.line(), flush=True)
+        if (warning := self.numerics.warning()) is not None:
+            print(warning, file=sys.stderr, flush=True)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.numerics.write(self.run_dir / "numerics.json")
+        dtype = self.numerics.chosen
+        self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device, dtype)
+        self.critic = make_critic(self.env, t.critic_hidden, self.device, dtype)
         self.gae = GAE(gamma=t.gamma, lmbda=t.lmbda, value_network=self.critic, average_gae=False)
         self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=t.clip, entropy_bonus=t.entropy_coef > 0,
                                 entropy_coeff=t.entropy_coef, critic_coeff=t.critic_coef,
@@ -107,7 +116,7 @@ class Trainer:
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "optim": self.optim.state_dict(),
             "vecnorm": None if vn is None else vn.state_dict(), "iteration": self.iteration, "frames": self.frames,
             "wall": self.wall, "lr": self.lr, "best_success": self.best_success, "config": to_dict(self.cfg),
-            "curriculum_level": self.level,
+            "curriculum_level": self.level, "numerics": asdict(self.numerics),
             "rng": {"torch": torch.get_rng_state(), "env": self.env.base_env.generator.get_state(),
                     "cuda": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None},
         }

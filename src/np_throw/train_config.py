@@ -21,6 +21,7 @@ from np_throw.config import (
     with_overrides,
 )
 from np_throw.envs.config import EnvConfig, RewardConfig, load_env_config
+from np_throw.modules import MATMUL_DTYPES
 
 
 @dataclass
@@ -84,7 +85,8 @@ class TrainConfig:
     normalize_advantage: bool = True
     seed: int = 0
     device: str = "cpu"  # torch device for the networks (cuda when present and asked)
-    matmul_dtype: str = "float32"  # float32 | bfloat16: the networks' inner layers in bfloat16
+    matmul_dtype: str = "auto"  # auto | float32 | bfloat16: the networks' inner layers in bfloat16, or
+    # the faster of the two on this machine (auto: a start-up probe, np_throw.numerics)
     # (autocast; first and last layers stay float32): a 1.4x faster PPO update on this machine
     # kind's AMX CPU (python -m np_throw.tools.bench_update); saved with the run, so evaluation uses the same numerics
     checkpoint_every: int = 1  # iterations between checkpoints
@@ -123,8 +125,8 @@ class TrainConfig:
         check(all(int(h) >= 1 for h in self.actor_hidden + self.critic_hidden), "train.actor_hidden",
                "layer widths must be >= 1")
         check(0 < self.curriculum_step <= 1, "train.curriculum_step", f"must be in (0, 1], got {self.curriculum_step}")
-        check(self.matmul_dtype in ("float32", "bfloat16"), "train.matmul_dtype",
-               f"must be float32 or bfloat16, got {self.matmul_dtype!r}")
+        check(self.matmul_dtype in ("auto", *MATMUL_DTYPES), "train.matmul_dtype",
+              f"must be auto, float32 or bfloat16, got {self.matmul_dtype!r}")
         check(self.device == "cpu" or self.device.startswith("cuda"), "train.device",
                f"must be cpu or cuda[:i], got {self.device!r}")
         for i, stage in enumerate(self.reward_schedule):

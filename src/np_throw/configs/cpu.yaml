@@ -9,7 +9,6 @@ train:
   num_envs: 1024           # what two cores step at a useful rate
   total_frames: 37486592   # 572 iterations of 1024 x 64 frames
   max_wall_time_s: 7200    # or two hours of training, whichever comes first
-  matmul_dtype: bfloat16   # inner layers in bfloat16 (fast only on CPUs with bfloat16 units)
   eval_every: 40           # deterministic evaluation on 1024 fixed configurations; best.pt is the best
   actor_hidden: [256, 256, 128]   # smaller networks: on a CPU the learner, not the physics, bounds speed
   critic_hidden: [256, 256, 128]

@@ -1,5 +1,8 @@
 """The PPO update in float32 against bfloat16 inner layers: ``python -m np_throw.tools.bench_update``.
 
+Also prints what ``train.matmul_dtype: auto`` picks on this machine (``np_throw.numerics``) beside
+the faster of the two measured updates, so that a user can see the pick is right.
+
 Collects one batch of a config (``--checkpoint`` to collect with a trained policy, whose
 action distribution is sharper and so more sensitive to rounding), then on that batch:
 
@@ -25,6 +28,7 @@ from pathlib import Path
 import torch
 
 from np_throw.cli import run_main
+from np_throw.numerics import PROBE_ROWS, resolve
 from np_throw.train import Trainer
 from np_throw.train_config import load_config
 
@@ -102,8 +106,12 @@ def main() -> None:
         "inference_speedup": med["float32"]["inference"] / med["bfloat16"]["inference"],
         **precision,
     }
+    pick = resolve("auto", t.actor_hidden, min(t.minibatch_size, PROBE_ROWS))
+    result.update(auto_pick=pick.chosen, probe_s=pick.seconds, cpu=pick.cpu, cpu_features=pick.features,
+                  faster_update=min(DTYPES, key=lambda dt: med[dt]["update"]))
     print(f"bfloat16 inner layers: update {result['update_speedup']:.2f}x, inference "
           f"{result['inference_speedup']:.2f}x faster than float32")
+    print(f"{pick.line()}; the faster update here: {result['faster_update']}")
     print(json.dumps(result))
 
 
