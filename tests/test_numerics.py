@@ -7,10 +7,11 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+import torch
 
 from np_throw.config import ConfigError
 from np_throw.evaluate import evaluate
-from np_throw.numerics import Numerics, probe, resolve
+from np_throw.numerics import FAST_RATIO, Numerics, probe, resolve
 from np_throw.train_config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,7 +23,8 @@ def test_auto_picks_the_faster_dtype_of_the_probe() -> None:
     assert set(seconds) == {"float32", "bfloat16"} and all(v > 0 for v in seconds.values())
     n = resolve("auto", [64, 64, 32], 256)
     assert n.chosen in ("float32", "bfloat16") and n.seconds and "avx2" in n.features
-    assert n.chosen == min(n.seconds, key=n.seconds.get)
+    fast = n.seconds["bfloat16"] < FAST_RATIO * n.seconds["float32"]
+    assert n.chosen == ("bfloat16" if fast else "float32")
     assert resolve("float32", [64, 64, 32], 256).seconds == {}  # nothing to measure
     assert "matmul_dtype auto ->" in n.line()
 
@@ -42,12 +44,17 @@ def test_auto_is_the_default_and_other_values_are_refused() -> None:
 
 
 def test_the_run_records_its_numerics(tmp_path: Path) -> None:
-    from np_throw.train import Trainer
+    from np_throw.train import Trainer, resume_trainer, write_config
 
     trainer = Trainer(load_config("tiny"), tmp_path)
+    write_config(trainer)
     saved = pd.read_json(tmp_path / "numerics.json", typ="series")
     assert saved["requested"] == "auto" and saved["chosen"] == trainer.numerics.chosen
     assert trainer.state()["numerics"]["chosen"] == trainer.numerics.chosen
+    ck = trainer.state()
+    ck["numerics"]["chosen"] = "bfloat16"  # as if picked on a machine with bfloat16 units
+    torch.save(ck, tmp_path / "latest.pt")
+    assert resume_trainer(tmp_path).numerics.chosen == "bfloat16"  # a resumed run keeps its numerics
 
 
 def test_a_policy_evaluates_the_same_in_both_dtypes(tmp_path: Path) -> None:

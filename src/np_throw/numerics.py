@@ -23,6 +23,8 @@ from np_throw.modules import MATMUL_DTYPES
 
 CPU_FEATURES = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_tile")  # what decides bfloat16's speed
 SLOW_RATIO = 1.5  # an explicit bfloat16 this many times slower than float32 is warned about
+FAST_RATIO = 0.8  # auto picks bfloat16 only when the probe times it below this fraction of float32 (a
+# margin over timing noise, so that small networks, where the two are alike, stay in float32)
 PROBE_ROWS = 4096  # rows of the probe's batch (at most): the update's minibatches are of this order
 
 
@@ -135,5 +137,6 @@ def resolve(requested: str, hidden: Sequence[int], batch: int, device: torch.dev
     if requested == "float32":
         return Numerics(requested, "float32", device=str(device), cpu=model, features=feats)
     seconds = probe(hidden, batch, device)
-    chosen = requested if requested != "auto" else min(seconds, key=seconds.get)
+    fast = seconds["bfloat16"] < FAST_RATIO * seconds["float32"]
+    chosen = requested if requested != "auto" else ("bfloat16" if fast else "float32")
     return Numerics(requested, chosen, seconds, str(device), model, feats)

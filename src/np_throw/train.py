@@ -71,7 +71,8 @@ def resolve_device(name: str) -> torch.device:
 class Trainer:
     """One PPO run: builds env, networks, collector and loss from a Config."""
 
-    def __init__(self, cfg: Config, run_dir: Path):
+    def __init__(self, cfg: Config, run_dir: Path, matmul_dtype: str | None = None):
+        """``matmul_dtype``: the numerics a resumed run picked before (None: ``train.matmul_dtype``)."""
         self.cfg, self.run_dir = cfg, Path(run_dir)
         t = cfg.train
         torch.manual_seed(t.seed)
@@ -79,12 +80,12 @@ class Trainer:
         self.env = make_env(cfg.env, num_envs=t.num_envs, seed=t.seed)
         if t.reward_scale != 1.0:  # after RewardSum: episode returns are logged unscaled
             self.env.append_transform(RewardScaling(loc=0.0, scale=t.reward_scale))
-        self.numerics = resolve(t.matmul_dtype, t.actor_hidden, min(t.minibatch_size, PROBE_ROWS), self.device)
+        self.numerics = resolve(matmul_dtype or t.matmul_dtype, t.actor_hidden, min(t.minibatch_size, PROBE_ROWS),
+                                self.device)
         print(self.numerics.line(), flush=True)
         if (warning := self.numerics.warning()) is not None:
             print(warning, file=sys.stderr, flush=True)
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        self.numerics.write(self.run_dir / "numerics.json")
         dtype = self.numerics.chosen
         self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device, dtype)
         self.critic = make_critic(self.env, t.critic_hidden, self.device, dtype)
@@ -360,12 +361,14 @@ class Trainer:
         self.save("latest.pt")
 
 
-def write_config(run_dir: Path, cfg: Config) -> None:
-    """Write the run's resolved ``config.yaml`` (atomically)."""
+def write_config(trainer: Trainer) -> None:
+    """Write the run's resolved ``config.yaml`` (atomically) and its ``numerics.json``."""
+    run_dir = trainer.run_dir
     run_dir.mkdir(parents=True, exist_ok=True)
     tmp = run_dir / f"config{TMP_SUFFIX}"
-    tmp.write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
+    tmp.write_text(yaml.safe_dump(to_dict(trainer.cfg), sort_keys=False))
     os.replace(tmp, run_dir / "config.yaml")
+    trainer.numerics.write(run_dir / "numerics.json")
 
 
 def resume_trainer(run_dir: Path, overrides: list[str] | None = None) -> Trainer:
@@ -379,8 +382,14 @@ def resume_trainer(run_dir: Path, overrides: list[str] | None = None) -> Trainer
     cfg = load_config(cfg_path, overrides)
     for stale in run_dir.glob(f"*{TMP_SUFFIX}"):  # a write the last run did not finish
         stale.unlink()
-    trainer = Trainer(cfg, run_dir)
     latest = run_dir / "latest.pt"
+    picked = None
+    if latest.is_file():
+        try:
+            picked = read_checkpoint(latest).get("numerics", {}).get("chosen")  # keep the run's numerics
+        except UnreadableCheckpoint:
+            pass  # named below
+    trainer = Trainer(cfg, run_dir, picked)
     if latest.is_file():
         try:
             trainer.load(latest)
@@ -392,7 +401,7 @@ def resume_trainer(run_dir: Path, overrides: list[str] | None = None) -> Trainer
     else:
         print(f"{run_dir}: no checkpoint yet, starting over from its config.yaml")
     trim_progress(run_dir, trainer.iteration)
-    write_config(run_dir, cfg)
+    write_config(trainer)
     return trainer
 
 
@@ -439,7 +448,7 @@ def main(argv: list[str] | None = None) -> None:
                 raise ValueError(f"{run_dir} already holds a run: pass --resume or choose another --run-dir")
             run_dir.mkdir(parents=True, exist_ok=True)
             trainer = Trainer(cfg, run_dir)
-            write_config(run_dir, cfg)
+            write_config(trainer)
         trainer.run()
     except EXPECTED_ERRORS as err:
         fail(err)
