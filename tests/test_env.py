@@ -351,7 +351,7 @@ def test_reward_terms_are_named_once_and_match_the_weights() -> None:
     weights = [f.name for f in dataclasses.fields(RewardConfig) if f.name not in REWARD_SETTINGS]
     assert tuple(weights) == REWARD_TERMS
     assert set(PENALTY_TERMS) <= set(REWARD_TERMS)
-    with pytest.raises(ValueError, match="REWARD_TERMS"):
+    with pytest.raises(KeyError):
         task.total_reward({"live_thrown": torch.zeros(1)}, RewardConfig())
 
 

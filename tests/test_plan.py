@@ -38,7 +38,7 @@ def still(n: int = 501, rate: float = 500.0) -> Trajectory:
 
 # the synthetic arrays below change q, qd or qdd alone, which breaks continuity too (q no longer the
 # integral of qd); these tests are about the other limits (continuity: tests/test_reliability.py)
-LOOSE = SafetyConfig(continuity_tolerance=10.0)
+LOOSE = SafetyConfig(continuity_tolerance=10.0, drift_tolerance=10.0)
 
 
 @pytest.mark.parametrize("field,limit,column,joint", [

@@ -116,7 +116,40 @@ def test_deploy_gate_refuses_position_jumps(exported: Path, dq: float, spike: bo
     plan_cfg, env = PlanConfig(), load_env_config(None)
     assert kinematic_gate(traj, plan_cfg, env, 0.01) == []
     bad = kinematic_gate(shifted(traj, len(traj) // 3, 2, dq, spike), plan_cfg, env, 0.01)
-    assert [v.limit for v in bad if v.limit == "continuity"] == ["continuity"], [str(v) for v in bad]
+    assert any(v.limit == "continuity" and "drift" not in v.where for v in bad), [str(v) for v in bad]
+
+
+def test_deploy_gate_refuses_small_steps_that_add_up(exported: Path) -> None:
+    traj = read_trajectory(exported / "trajectory.csv")
+    q = traj.q.copy()
+    q[:, 2] += 5e-5 * np.arange(len(q))  # each row within the step tolerance, 0.1 rad in all
+    crept = type(traj)(time=traj.time, q=q, qd=traj.qd, qdd=traj.qdd, jerk=traj.jerk, derived=True)
+    bad = kinematic_gate(crept, PlanConfig(), load_env_config(None), 0.01)
+    assert [v.where for v in bad if v.limit == "continuity"] == ["elbow (drift over the stream)"]
+
+
+def test_deploy_gate_checks_held_joints_and_the_accelerations_of_the_velocities(exported: Path) -> None:
+    traj = read_trajectory(exported / "trajectory.npz")
+    assert not traj.derived
+    plan_cfg, env = PlanConfig(), load_env_config(None)
+    assert kinematic_gate(traj, plan_cfg, env, None) == []
+    zero_qdd = type(traj)(time=traj.time, q=traj.q, qd=traj.qd, qdd=np.zeros_like(traj.qdd), jerk=traj.jerk)
+    fast = type(traj)(time=traj.time, q=traj.q, qd=traj.qd * 1.0, qdd=zero_qdd.qdd, jerk=traj.jerk)
+    fast.qd[100:101, 2] += 0.2  # a jolt the file's own (zero) accelerations do not show
+    assert "joint_acceleration" in {v.limit for v in kinematic_gate(fast, plan_cfg, env, None)}
+    wrist = type(traj)(time=traj.time, q=traj.q, qd=traj.qd.copy(), qdd=traj.qdd, jerk=traj.jerk)
+    wrist.qd[50:60, 5] = 1e-3  # wrist_3 is held: it must not be commanded to move
+    assert any("held joints" in v.where for v in kinematic_gate(wrist, plan_cfg, env, None))
+
+
+def test_unplanned_does_not_override_a_refusal(exported: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "throw"
+    shutil.copytree(exported, out)
+    summary = json.loads((out / "summary.json").read_text())
+    summary["exported"] = False
+    (out / "summary.json").write_text(json.dumps(summary))
+    assert deploy(["--trajectory", str(out / "trajectory.csv"), "--dry-run", "--unplanned"]) == 1
+    assert "refused by the safety gate" in capsys.readouterr().err
 
 
 def test_deploy_gate_limits_are_exact_and_the_slack_is_only_on_derived_accelerations(exported: Path) -> None:

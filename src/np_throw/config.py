@@ -220,7 +220,7 @@ def config_file(name: str | Path) -> Path:
     if p.is_file():
         return p
     shipped = resources.files("np_throw") / "configs" / (p.name if p.suffix else f"{p.name}.yaml")
-    if shipped.is_file():
+    if p.parent in (Path("."), Path("configs")) and shipped.is_file():  # a name, not a path elsewhere
         return Path(str(shipped))
     raise ConfigError(f"config file not found: {p} (shipped: {', '.join(shipped_configs())})")
 

@@ -123,7 +123,7 @@ def inference_dtype(trained: str, hidden: Sequence[int], batch: int, device: str
     """The dtype to run a policy trained in ``trained`` for inference on ``batch`` rows: its own,
     unless that is bfloat16 and more than ``SLOW_RATIO`` times slower than float32 here (probed
     once per process), as on a CPU without bfloat16 units: then float32."""
-    if trained != "bfloat16":
+    if trained != "bfloat16" or len(hidden) < 2:
         return "float32"
     seconds = dict(_cached_probe(tuple(int(h) for h in hidden), int(batch), str(device)))
     return "float32" if seconds["bfloat16"] > SLOW_RATIO * seconds["float32"] else "bfloat16"
@@ -134,7 +134,7 @@ def resolve(requested: str, hidden: Sequence[int], batch: int, device: torch.dev
     probe also runs for an explicit bfloat16, so that a slow one can be warned about."""
     model, feats = cpu_info()
     device = torch.device(device)
-    if requested == "float32":
+    if requested == "float32" or len(hidden) < 2:  # fewer than two hidden layers: no inner layer to cast
         return Numerics(requested, "float32", device=str(device), cpu=model, features=feats)
     seconds = probe(hidden, batch, device)
     fast = seconds["bfloat16"] < FAST_RATIO * seconds["float32"]

@@ -47,6 +47,7 @@ from np_throw.train_config import Config, load_config, staged_reward
 # PPO update 20-35 % faster in a measurement on a 2-core machine of this kind. They must be
 # set before the process starts, so main() re-executes itself once with them.
 MALLOC_ENV = {"MALLOC_MMAP_MAX_": "0", "MALLOC_TRIM_THRESHOLD_": "68719476736", "MALLOC_TOP_PAD_": "1073741824"}
+CHECKPOINT_KEYS = ("actor", "critic", "iteration", "frames", "wall", "lr", "best_success")  # what a resume needs
 TMP_SUFFIX = ".tmp"  # a file being written; renamed into place when complete
 PROGRESS_COLUMNS = [
     "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
@@ -138,10 +139,11 @@ class Trainer:
             raise
         return path
 
-    def load(self, path: Path) -> None:
-        """Restore networks, optimizer, normalization, counters and random-number streams; a
-        CheckpointError naming the file when it is unreadable or does not fit this run."""
-        ck = read_checkpoint(path, ("actor", "critic", "iteration", "frames", "wall", "lr", "best_success"))
+    def load(self, path: Path, ck: dict[str, Any] | None = None) -> None:
+        """Restore networks, optimizer, normalization, counters and random-number streams from the
+        checkpoint at ``path`` (``ck``: its contents, when already read); a CheckpointError naming
+        the file when it is unreadable or does not fit this run."""
+        ck = read_checkpoint(path, CHECKPOINT_KEYS) if ck is None else ck
         load_module_state(self.actor, ck["actor"], path, "actor")
         load_module_state(self.critic, ck["critic"], path, "critic")
         if "optim" in ck:
@@ -380,26 +382,26 @@ def resume_trainer(run_dir: Path, overrides: list[str] | None = None) -> Trainer
     if not cfg_path.is_file():
         raise FileNotFoundError(f"--resume: {run_dir} holds no run (no {cfg_path.name})")
     cfg = load_config(cfg_path, overrides)
-    for stale in run_dir.glob(f"*{TMP_SUFFIX}"):  # a write the last run did not finish
-        stale.unlink()
-    latest = run_dir / "latest.pt"
-    picked = None
+    latest, best = run_dir / "latest.pt", run_dir / "best.pt"
+    ck = None
     if latest.is_file():
         try:
-            picked = read_checkpoint(latest).get("numerics", {}).get("chosen")  # keep the run's numerics
-        except UnreadableCheckpoint:
-            pass  # named below
-    trainer = Trainer(cfg, run_dir, picked)
-    if latest.is_file():
-        try:
-            trainer.load(latest)
+            ck = read_checkpoint(latest, CHECKPOINT_KEYS)
         except UnreadableCheckpoint as err:
-            best = run_dir / "best.pt"
             hint = f"; {best} may be intact: copy it to {latest} to resume from it" if best.is_file() else ""
             raise UnreadableCheckpoint(f"{err}{hint}") from None
+    elif best.is_file():  # a checkpoint that starting over would overwrite
+        raise CheckpointError(f"--resume: {latest} is missing but {best} exists; copy it to {latest.name} to "
+                              "resume from it, or choose another --run-dir to start over")
+    picked = ck.get("numerics", {}).get("chosen") if ck is not None and cfg.train.matmul_dtype == "auto" else None
+    trainer = Trainer(cfg, run_dir, picked)  # an auto run keeps the numerics it picked
+    if ck is not None:
+        trainer.load(latest, ck)
         print(f"resumed at iteration {trainer.iteration}, {trainer.frames} frames")
     else:
-        print(f"{run_dir}: no checkpoint yet, starting over from its config.yaml")
+        print(f"{run_dir}: killed before its first checkpoint, starting over from its config.yaml")
+    for stale in run_dir.glob(f"*{TMP_SUFFIX}"):  # a write the last run did not finish
+        stale.unlink()
     trim_progress(run_dir, trainer.iteration)
     write_config(trainer)
     return trainer
@@ -449,8 +451,11 @@ def main(argv: list[str] | None = None) -> None:
             run_dir.mkdir(parents=True, exist_ok=True)
             trainer = Trainer(cfg, run_dir)
             write_config(trainer)
+    except EXPECTED_ERRORS as err:  # bad config, checkpoint, file, disk or permissions
+        fail(err)
+    try:
         trainer.run()
-    except EXPECTED_ERRORS as err:
+    except OSError as err:  # disk or permissions mid-run; anything else is a bug and keeps its traceback
         fail(err)
     print(f"done: {trainer.frames} frames in {trainer.wall:.0f} s; best success {trainer.best_success:.3f}; "
           f"checkpoints in {run_dir}")

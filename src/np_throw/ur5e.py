@@ -189,9 +189,25 @@ def read_trajectory(path: str | Path) -> Trajectory:
     step = np.diff(time)
     if (step <= 0).any() or np.ptp(step) > 1e-6 * max(step.mean(), 1e-12) + 1e-9:
         raise ValueError(f"{path}: time must increase at a constant rate")
-    derived = qdd is None
+    for name, a in (("qdd", qdd), ("jerk", jerk)):
+        if a is not None and (a.shape != q.shape or not np.isfinite(a).all()):
+            raise ValueError(f"{path}: {name} must be finite and of shape {q.shape}, like q")
+    traj = Trajectory(time=time, q=q, qd=qd, qdd=qdd, jerk=jerk, derived=False)
     if qdd is None:
-        qdd = np.vstack([np.diff(qd, axis=0) / step[:, None], np.zeros((1, qd.shape[1]))])
-    if jerk is None:
-        jerk = np.vstack([np.diff(qdd, axis=0) / step[:, None], np.zeros((1, qd.shape[1]))])
-    return Trajectory(time=time, q=q, qd=qd, qdd=qdd, jerk=jerk, derived=derived)
+        traj = derived_accelerations(traj)
+    elif jerk is None:
+        traj.jerk = _forward_difference(qdd, time)
+    return traj
+
+
+def _forward_difference(x: np.ndarray, time: np.ndarray) -> np.ndarray:
+    """(x[k+1] - x[k]) / dt per row, the last row 0."""
+    return np.vstack([np.diff(x, axis=0) / np.diff(time)[:, None], np.zeros((1, x.shape[1]))])
+
+
+def derived_accelerations(traj: Trajectory) -> Trajectory:
+    """``traj`` with qdd and jerk as forward differences of qd (what a speedJ stream asks for
+    between samples), marked ``derived``."""
+    qdd = _forward_difference(traj.qd, traj.time)
+    return Trajectory(time=traj.time, q=traj.q, qd=traj.qd, qdd=qdd, jerk=_forward_difference(qdd, traj.time),
+                      derived=True)

@@ -39,7 +39,15 @@ from np_throw.envs.config import EnvConfig, load_env_config
 from np_throw.planning.config import PlanConfig
 from np_throw.planning.geometry import ThrowGeometry
 from np_throw.planning.safety import Violation, check_clearance, check_ee_speed, check_joints
-from np_throw.ur5e import SUMMARY_FILE, Trajectory, file_sha256, read_trajectory, ur_to_planar
+from np_throw.ur5e import (
+    SUMMARY_FILE,
+    UR_HELD,
+    Trajectory,
+    derived_accelerations,
+    file_sha256,
+    read_trajectory,
+    ur_to_planar,
+)
 
 EXIT_REFUSED = 1
 
@@ -52,11 +60,13 @@ def seal_problem(path: Path) -> str | None:
         return f"no {SUMMARY_FILE} beside {path}: not exported by plan (pass --unplanned to stream it anyway)"
     try:
         data = json.loads(summary.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError) as err:
         return f"{summary}: not readable ({err})"
+    if not isinstance(data, dict) or not isinstance(data.get("trajectory", {}), dict):
+        return f"{summary}: not a plan summary"
     if not data.get("exported", False):
         return f"{summary} says this plan was refused by the safety gate (nothing was exported)"
-    sealed = data.get("trajectory", {}).get("sha256", {}).get(path.name)
+    sealed = (data.get("trajectory", {}).get("sha256") or {}).get(path.name)
     if sealed is None:
         return f"{summary} holds no sha256 of {path.name} (an export of an older version: plan it again)"
     if sealed != file_sha256(path):
@@ -64,19 +74,27 @@ def seal_problem(path: Path) -> str | None:
     return None
 
 
-def kinematic_gate(traj: Trajectory, plan: PlanConfig, env: EnvConfig, accel_tolerance: float | None
-                   ) -> list[Violation]:
+def kinematic_gate(traj: Trajectory, plan: PlanConfig, env: EnvConfig, accel_tolerance: float | None,
+                   derived_slack: float = 0.01) -> list[Violation]:
     """The checks of the safety gate that need no simulation: joints, continuity, the commanded
     end-effector speed and the clearance of the arm and the tray (not the object)."""
     out = check_joints(traj, plan.safety, accel_tolerance)
+    if not traj.derived:  # the accelerations a file carries are its word: check those of its qd too
+        out += [v for v in check_joints(derived_accelerations(traj), plan.safety, accel_tolerance=derived_slack)
+                if v.limit == "joint_acceleration"]
     geom = ThrowGeometry(env, [g for g in plan.clearance_pairs if g != "object"])
     q = ur_to_planar(traj.q, plan)
     out += check_ee_speed(traj.time, geom.ee_speed(q, traj.qd[:, 1:4]), plan.safety, "commanded")
     out += check_clearance(geom.clearance(traj.time, q), plan.safety)
-    held = np.abs(traj.q[:, [0, 4, 5]] - np.asarray(plan.ur_held)).max()
-    if held > plan.safety.continuity_tolerance:
-        out.append(Violation("joint_position", "base, wrist_2, wrist_3 (held joints)", float(held),
-                             plan.safety.continuity_tolerance, float("nan")))
+    held = list(UR_HELD)
+    off = np.abs(traj.q[:, held] - np.asarray(plan.ur_held)).max()
+    if off > plan.safety.continuity_tolerance:
+        out.append(Violation("joint_position", "base, wrist_2, wrist_3 (held joints) away from plan.ur_held",
+                             float(off), plan.safety.continuity_tolerance, float("nan")))
+    moving = np.abs(traj.qd[:, held]).max()
+    if moving > 0:
+        out.append(Violation("joint_velocity", "base, wrist_2, wrist_3 (held joints) commanded to move",
+                             float(moving), 0.0, float("nan")))
     return out
 
 
@@ -104,10 +122,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
     problem = seal_problem(args.trajectory)
-    if problem is not None and not args.unplanned:
+    unsealed = not (args.trajectory.parent / SUMMARY_FILE).exists()
+    if problem is not None and not (args.unplanned and unsealed):  # --unplanned never overrides a refusal
         print(f"refused (the robot did not move): {problem}", file=sys.stderr)
         return EXIT_REFUSED
-    violations = kinematic_gate(traj, plan, env, cfg.derived_accel_slack if traj.derived else None)
+    violations = kinematic_gate(traj, plan, env, cfg.derived_accel_slack if traj.derived else None,
+                                cfg.derived_accel_slack)
     if violations:
         print("refused (the robot did not move): the trajectory breaks the safety gate:\n  "
               + "\n  ".join(str(v) for v in violations), file=sys.stderr)
@@ -120,9 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     else:
         try:
             robot = connect(args.robot_ip, cfg.rate)
-        except ImportError as err:
+        except (ImportError, RuntimeError, OSError) as err:  # no ur_rtde, or no robot at that address
             print(f"error: {err}", file=sys.stderr)
-            return 2
+            return EXIT_BAD_INPUT
         clock = MonotonicClock()
     print(f"{'dry run' if args.dry_run else 'streaming'}: {len(traj)} samples at {traj.rate:g} Hz "
           f"({traj.time[-1]:.2f} s), start pose {traj.q[0].round(4).tolist()}")

@@ -108,11 +108,10 @@ def total_reward(terms: dict[str, torch.Tensor], cfg: RewardConfig,
                  released: torch.Tensor | None = None) -> torch.Tensor:
     """Weighted sum; the penalties are scaled by the batch mean of the success term, and the
     terms in ``cfg.after_release_only`` count only where ``released`` (bool [N]) is set."""
-    if set(terms) != set(REWARD_TERMS):
-        raise ValueError(f"reward terms {list(terms)} are not REWARD_TERMS {list(REWARD_TERMS)}")
     scale = terms["success"].mean() if cfg.scale_penalties_by_success else torch.ones(())
     total = torch.zeros_like(terms["success"])
-    for name, value in terms.items():
+    for name in REWARD_TERMS:  # a term missing from ``terms`` is a KeyError
+        value = terms[name]
         w = cfg.weight(name)
         if name in cfg.after_release_only:
             if released is None:

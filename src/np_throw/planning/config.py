@@ -24,6 +24,8 @@ class SafetyConfig:
     tolerance: float = 1e-6  # relative slack on the joint limits (float rounding: the integrator clips at them)
     continuity_tolerance: float = 1e-4  # rad; a row's q step may differ from the integral of its qd by
     # this much (an exported 500 Hz stream: ~1e-6, the CSV's rounding)
+    drift_tolerance: float = 1e-3  # rad; and q may drift this far from q0 + the integral of qd over the
+    # whole stream (an exported stream: ~8e-6)
     end_speed: float = 0.01  # rad/s; the stream must end slower than this on every joint (at rest)
 
     def validate(self) -> SafetyConfig:
@@ -37,6 +39,7 @@ class SafetyConfig:
         check(self.end_speed > 0, "plan.safety.end_speed", f"must be > 0, got {self.end_speed}")
         check(self.continuity_tolerance > 0, "plan.safety.continuity_tolerance",
               f"must be > 0, got {self.continuity_tolerance}")
+        check(self.drift_tolerance > 0, "plan.safety.drift_tolerance", f"must be > 0, got {self.drift_tolerance}")
         return self
 
 

@@ -266,6 +266,7 @@ def export(result: PlanResult, out: str | Path) -> dict[str, Path]:
     if result.chosen is None:
         raise SafetyError(result.best.violations)
     out = Path(out)
+    (out / SUMMARY_FILE).unlink(missing_ok=True)  # unseal an earlier export before its files change
     csv, npz = write_trajectory(result.candidates[result.chosen].trajectory, out)
     summary = result.summary()
     summary["trajectory"]["sha256"] = {p.name: file_sha256(p) for p in (csv, npz)}
@@ -369,10 +370,16 @@ def main(argv: list[str] | None = None) -> int:
         obj = parse_object(args.object)
         q0 = parse_q0(args.q0, plan)
         result = plan_throw(args.checkpoint, tuple(args.target), obj, q0, plan, env_ov, progress=sys.stderr.isatty())
+        print(_report(result))
+        if args.out is not None:  # before the pictures, so that a failing picture cannot keep an old export
+            if result.chosen is None:
+                print(f"wrote {withdraw(result, args.out)} (not exported; no trajectory left in {args.out})",
+                      file=sys.stderr)
+            else:
+                print("wrote " + ", ".join(str(v) for v in export(result, args.out).values()))
     except EXPECTED_ERRORS as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    print(_report(result))
     if args.plot is not None:
         from np_throw.planning.throw_figure import plot_throw
         print(f"wrote {plot_throw(result, args.plot)}")
@@ -384,13 +391,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {err}", file=sys.stderr)
     if result.chosen is None:
         print(str(SafetyError(result.best.violations)), file=sys.stderr)
-        if args.out is not None:
-            print(f"wrote {withdraw(result, args.out)} (not exported; no trajectory left in {args.out})",
-                  file=sys.stderr)
         return 1
-    if args.out is not None:
-        paths = export(result, args.out)
-        print("wrote " + ", ".join(str(v) for v in paths.values()))
     return 0
 
 

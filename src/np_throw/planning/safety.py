@@ -89,11 +89,16 @@ def check_joints(traj: Trajectory, safety: SafetyConfig, accel_tolerance: float 
 
 
 def check_continuity(traj: Trajectory, safety: SafetyConfig) -> list[Violation]:
-    """Each row's position step against the trapezoidal integral of its velocities: a jump, a
-    spike or a hand-edited row moves q by more than ``safety.continuity_tolerance``."""
+    """Positions against the trapezoidal integral of the velocities (speedJ follows qd): each
+    row's step within ``safety.continuity_tolerance`` (a jump, a spike, a hand-edited row), and the
+    whole stream within ``safety.drift_tolerance`` of q0 + the integral (small steps adding up)."""
     dt = np.diff(traj.time)[:, None]
-    gap = np.diff(traj.q, axis=0) - dt * 0.5 * (traj.qd[1:] + traj.qd[:-1])
-    return _exceed("continuity", traj.time[1:], gap, safety.continuity_tolerance, 0.0, UR_JOINTS)
+    step = dt * 0.5 * (traj.qd[1:] + traj.qd[:-1])
+    gap = np.diff(traj.q, axis=0) - step
+    drift = traj.q[1:] - traj.q[0] - np.cumsum(step, axis=0)
+    return (_exceed("continuity", traj.time[1:], gap, safety.continuity_tolerance, 0.0, UR_JOINTS)
+            + _exceed("continuity", traj.time[1:], drift, safety.drift_tolerance, 0.0,
+                      tuple(f"{j} (drift over the stream)" for j in UR_JOINTS)))
 
 
 def check_ee_speed(time: np.ndarray, speed: np.ndarray, safety: SafetyConfig, source: str) -> list[Violation]:
