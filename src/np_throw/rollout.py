@@ -20,6 +20,7 @@ from np_throw.envs import make_env, vecnorm_of
 from np_throw.envs.config import OBJECT_FIELDS, OBJECT_HEIGHT_MAX, OBJECT_MASS_MAX, TARGET_R, TARGET_Z, EnvConfig
 from np_throw.modules import make_actor
 from np_throw.numerics import inference_dtype
+from np_throw.tables import read_table
 from np_throw.train_config import Config, config_from_dict
 
 CONFIG_COLUMNS = ["q1", "q2", "q3", "r_t", "z_t", *OBJECT_FIELDS]
@@ -132,25 +133,9 @@ def read_configs(path: Path, cfg: EnvConfig | None = None) -> pd.DataFrame:
     with the line, for a missing column, a cell that is not a finite number, and (given the env
     config ``cfg``) a row beyond the task's physical limits."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"configs file not found: {path}")
-    try:
-        df = pd.read_csv(path)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as err:
-        raise ValueError(f"{path}: not a configurations CSV ({str(err).splitlines()[0]})") from None
-    missing = [c for c in CONFIG_COLUMNS if c not in df.columns]
-    if missing:
-        raise ValueError(f"{path}: missing columns {missing} (need {CONFIG_COLUMNS})")
+    df = read_table(path, CONFIG_COLUMNS, "configurations", optional=OBS_COLUMNS)
     if df.empty:
         raise ValueError(f"{path}: no configurations (a header and no rows)")
-    cols = CONFIG_COLUMNS + [c for c in OBS_COLUMNS if c in df.columns]
-    for col in cols:
-        num = pd.to_numeric(df[col], errors="coerce")
-        bad = ~np.isfinite(num.to_numpy(dtype=np.float64))
-        if bad.any():
-            k = int(np.argmax(bad))
-            raise ValueError(f"{path}:{k + 2}: {col} = {df[col].iloc[k]!r} is not a finite number")
-        df[col] = num.astype(np.float64)
     if cfg is not None:
         check_configs(df, cfg, path)
     return df

@@ -21,6 +21,8 @@ from typing import Protocol
 import numpy as np
 import pandas as pd
 
+from np_throw.tables import read_table
+
 UR_JOINTS = ("base", "shoulder", "elbow", "wrist_1", "wrist_2", "wrist_3")
 N_UR = len(UR_JOINTS)
 
@@ -167,17 +169,7 @@ def read_trajectory(path: str | Path) -> Trajectory:
         time, q, qd = arrays["time"], arrays["q"], arrays["qd"]
         qdd, jerk = arrays.get("qdd"), arrays.get("jerk")
     else:
-        try:
-            df = pd.read_csv(path)
-        except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as err:
-            raise ValueError(f"{path}: not a trajectory CSV ({str(err).splitlines()[0]})") from None
-        missing = [c for c in TRAJECTORY_COLUMNS if c not in df.columns]
-        if missing:
-            raise ValueError(f"{path}: missing columns {missing} (need {TRAJECTORY_COLUMNS})")
-        num = df[TRAJECTORY_COLUMNS].apply(pd.to_numeric, errors="coerce")
-        bad = num.isna().any(axis=1).to_numpy()
-        if bad.any():
-            raise ValueError(f"{path}:{int(np.argmax(bad)) + 2}: a cell that is not a number")
+        num = read_table(path, TRAJECTORY_COLUMNS, "trajectory")
         time = num["time"].to_numpy(np.float64)
         q = num[[f"q_{i}" for i in range(N_UR)]].to_numpy(np.float64)
         qd = num[[f"qd_{i}" for i in range(N_UR)]].to_numpy(np.float64)
