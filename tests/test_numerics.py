@@ -11,7 +11,7 @@ import torch
 
 from np_throw.config import ConfigError
 from np_throw.evaluate import evaluate
-from np_throw.numerics import FAST_RATIO, Numerics, probe, resolve
+from np_throw.numerics import FAST_RATIO, MIN_WORK_S, Numerics, probe, resolve
 from np_throw.train_config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -23,8 +23,11 @@ def test_auto_picks_the_faster_dtype_of_the_probe() -> None:
     assert set(seconds) == {"float32", "bfloat16"} and all(v > 0 for v in seconds.values())
     n = resolve("auto", [64, 64, 32], 256)
     assert n.chosen in ("float32", "bfloat16") and n.seconds and "avx2" in n.features
-    fast = n.seconds["bfloat16"] < FAST_RATIO * n.seconds["float32"]
+    fast = n.seconds["float32"] >= MIN_WORK_S and n.seconds["bfloat16"] < FAST_RATIO * n.seconds["float32"]
     assert n.chosen == ("bfloat16" if fast else "float32")
+    # networks whose pass takes microseconds stay in float32 whatever the noise says
+    tiny = resolve("auto", [32, 32], 64)
+    assert tiny.seconds["float32"] < MIN_WORK_S and tiny.chosen == "float32"
     assert resolve("float32", [64, 64, 32], 256).seconds == {}  # nothing to measure
     assert "matmul_dtype auto ->" in n.line()
 

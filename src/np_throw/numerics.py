@@ -1,5 +1,6 @@
 """Which numerics the networks run in on this machine: ``train.matmul_dtype: auto`` times the inner
-layers' matrix products of the networks' shapes in float32 and in bfloat16 and picks the faster.
+layers' matrix products of the networks' shapes in float32 and in bfloat16 and picks the faster
+(networks too small for the dtype to matter stay in float32).
 
 bfloat16 is fast only where the CPU has bfloat16 matrix units (AVX512-BF16, AMX) or on a GPU;
 on an AVX2-only CPU it is emulated and can be 20 times slower than float32. The probe takes about
@@ -11,7 +12,6 @@ from __future__ import annotations
 
 import functools
 import platform
-import statistics
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
@@ -26,6 +26,9 @@ SLOW_RATIO = 1.5  # an explicit bfloat16 this many times slower than float32 is 
 FAST_RATIO = 0.8  # auto picks bfloat16 only when the probe times it below this fraction of float32 (a
 # margin over timing noise, so that small networks, where the two are alike, stay in float32)
 PROBE_ROWS = 4096  # rows of the probe's batch (at most): the update's minibatches are of this order
+MIN_WORK_S = 1e-3  # networks whose float32 probe pass is faster than this stay in float32: the dtype
+# cannot matter to their speed, and sub-millisecond timings are mostly noise
+PROBE_BUDGET_S = 0.1  # each dtype's passes are repeated for about this long (at least ``repeats``)
 
 
 @dataclass
@@ -34,7 +37,7 @@ class Numerics:
 
     requested: str  # auto | float32 | bfloat16
     chosen: str  # float32 | bfloat16
-    seconds: dict[str, float] = field(default_factory=dict)  # median time of one probe pass per dtype
+    seconds: dict[str, float] = field(default_factory=dict)  # fastest probe pass per dtype
     device: str = "cpu"
     cpu: str = ""
     features: dict[str, bool] = field(default_factory=dict)
@@ -84,10 +87,11 @@ def cpu_info() -> tuple[str, dict[str, bool]]:
     return model, {f: f in flags for f in CPU_FEATURES}
 
 
-def probe(hidden: Sequence[int], batch: int, device: torch.device | str = "cpu", repeats: int = 3
-          ) -> dict[str, float]:
-    """Median seconds of a forward and backward pass through linear layers of widths ``hidden``
-    on ``batch`` rows, the inner layers under autocast in each dtype of ``MATMUL_DTYPES``."""
+def probe(hidden: Sequence[int], batch: int, device: torch.device | str = "cpu", repeats: int = 3,
+          budget_s: float = PROBE_BUDGET_S) -> dict[str, float]:
+    """Fastest seconds of a forward and backward pass through linear layers of widths ``hidden``
+    on ``batch`` rows, the inner layers under autocast in each dtype of ``MATMUL_DTYPES``; each
+    dtype runs at least ``repeats`` passes and goes on for about ``budget_s`` seconds."""
     device = torch.device(device)
     gen = torch.Generator().manual_seed(0)
     widths = list(hidden)
@@ -105,12 +109,12 @@ def probe(hidden: Sequence[int], batch: int, device: torch.device | str = "cpu",
                 torch.cuda.synchronize()
 
         once()  # warm-up
-        times = []
-        for _ in range(repeats):
+        times: list[float] = []
+        while len(times) < repeats or sum(times) < budget_s:
             t0 = time.perf_counter()
             once()
             times.append(time.perf_counter() - t0)
-        out[name] = statistics.median(times)
+        out[name] = min(times)  # the least disturbed pass: noise only ever adds time
     return out
 
 
@@ -137,6 +141,6 @@ def resolve(requested: str, hidden: Sequence[int], batch: int, device: torch.dev
     if requested == "float32" or len(hidden) < 2:  # fewer than two hidden layers: no inner layer to cast
         return Numerics(requested, "float32", device=str(device), cpu=model, features=feats)
     seconds = probe(hidden, batch, device)
-    fast = seconds["bfloat16"] < FAST_RATIO * seconds["float32"]
+    fast = seconds["float32"] >= MIN_WORK_S and seconds["bfloat16"] < FAST_RATIO * seconds["float32"]
     chosen = requested if requested != "auto" else ("bfloat16" if fast else "float32")
     return Numerics(requested, chosen, seconds, str(device), model, feats)
