@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from np_throw.envs import make_env
@@ -12,8 +13,9 @@ from np_throw.envs.physics import BatchSim
 from np_throw.envs.scripted import THROW_SEGMENTS, run_profile
 
 
-def test_model_geometry_matches_ur5e() -> None:
-    cfg = EnvConfig()
+@pytest.mark.parametrize("wrist, d5_sign", [("paper", -1.0), ("flipped", 1.0)])
+def test_model_geometry_matches_ur5e(wrist: str, d5_sign: float) -> None:
+    cfg = load_env_config(None, [f"env.robot.wrist={wrist}"])
     m = build_model(cfg)
     assert m.nu == 3 and m.body("upper_arm").mass[0] > 8.0
     import mujoco
@@ -25,7 +27,8 @@ def test_model_geometry_matches_ur5e() -> None:
     r = cfg.robot
     reach = r.upper_arm + r.forearm + r.flange_offset + cfg.tray.offset[0]
     assert abs(tray[0] - reach) < 1e-9
-    height = r.stand_height + r.base_height + r.wrist_2_offset + cfg.tray.offset[1] + cfg.tray.size[2]
+    # the wrist_2 link sits against the tray normal with the paper's wrist, along it with the flipped one
+    height = r.stand_height + r.base_height + d5_sign * r.wrist_2_offset + cfg.tray.offset[1] + cfg.tray.size[2]
     assert abs(tray[2] - height) < 1e-9
 
 

@@ -154,26 +154,37 @@ def tray_site_from_ur(q_ur: np.ndarray, cfg) -> np.ndarray:
     return site[[0, 2]]
 
 
-def test_exported_ur_angles_put_the_tray_where_the_simulation_has_it():
-    cfg = load_env_config(None)
+@pytest.mark.parametrize("wrist", ["paper", "flipped"])
+def test_exported_ur_angles_put_the_tray_where_the_simulation_has_it(wrist):
+    cfg = load_env_config(None, [f"env.robot.wrist={wrist}"])
+    plan = PlanConfig().for_wrist(wrist)
     geom = ThrowGeometry(cfg, [])
     rng = np.random.default_rng(0)
     q = HOME + rng.uniform(-0.8, 0.8, (20, 3))
     sim = geom.tray_position(q)[:, [0, 2]]
-    ur = planar_to_ur(q, PLAN)
+    ur = planar_to_ur(q, plan)
     fk = np.array([tray_site_from_ur(u, cfg) for u in ur])
     assert np.abs(fk - sim).max() < 1e-6
-    assert np.allclose(ur_to_planar(ur, PLAN), q)
+    assert np.allclose(ur_to_planar(ur, plan), q)
 
 
-def test_the_papers_home_wrist_is_not_the_models():
-    """With the paper's wrist (UR wrist_1 = sim wrist_1, wrist_2 = +pi/2, wrist_3 = 0) a real
-    UR5e's flange sits 2 d5 from the model's along the tray normal (docs/planning.md)."""
-    cfg = load_env_config(None)
-    paper = PlanConfig(ur_offset=[0.0, 0.0, 0.0], ur_held=[0.0, math.pi / 2, 0.0])
-    sim = ThrowGeometry(cfg, []).tray_position(HOME[None])[0, [0, 2]]
-    fk = tray_site_from_ur(planar_to_ur(HOME, paper), cfg)
-    assert np.linalg.norm(fk - sim) == pytest.approx(2 * cfg.robot.wrist_2_offset, abs=1e-6)
+def test_the_default_model_is_the_papers_wrist():
+    """The paper's home pose maps to its UR angles as they are; the flipped model's wrist, driven
+    with the paper's angles, would put the real flange 2 d5 from the model's (docs/planning.md)."""
+    assert load_env_config(None).robot.wrist == "paper"
+    assert np.allclose(planar_to_ur(HOME, PlanConfig()), [0, -math.pi / 4, math.pi / 2, -math.pi / 4, math.pi / 2, 0])
+    flipped = load_env_config(None, ["env.robot.wrist=flipped"])
+    sim = ThrowGeometry(flipped, []).tray_position(HOME[None])[0, [0, 2]]
+    fk = tray_site_from_ur(planar_to_ur(HOME, PlanConfig().for_wrist("paper")), flipped)
+    assert np.linalg.norm(fk - sim) == pytest.approx(2 * flipped.robot.wrist_2_offset, abs=1e-6)
+    assert PlanConfig().for_wrist("flipped").ur_offset == [0.0, 0.0, math.pi]
+    assert PlanConfig(ur_offset=[0.0, 0.0, 0.1]).for_wrist("flipped").ur_offset == [0.0, 0.0, 0.1]  # set: kept
+
+
+def test_a_checkpoint_from_before_the_wrist_option_is_the_flipped_model():
+    from np_throw.rollout import Policy
+
+    assert Policy(CHECKPOINT).cfg.env.robot.wrist == "flipped"
 
 
 # ------------------------------------------------------------------ a real plan (shared, small)

@@ -79,7 +79,7 @@ def test_excitation_stays_within_limits_and_moves(setup) -> None:
         assert np.ptp(s.q, axis=0).min() > 0.2  # every planar joint moves
         q_ur, qd_ur, _, _ = s.ur(PlanConfig())
         assert np.abs(qd_ur[:, [0, 4, 5]]).max() == 0.0  # the others hold
-        np.testing.assert_allclose(q_ur[:, [0, 4, 5]], np.tile(PlanConfig().ur_held, (len(q_ur), 1)))
+        np.testing.assert_allclose(q_ur[:, [0, 4, 5]], np.tile(PlanConfig().for_wrist("paper").ur_held, (len(q_ur), 1)))
     assert max(np.abs(s.qd).max() for s in streams) > 0.8 * r.qd_limit  # fast parts exist
 
 

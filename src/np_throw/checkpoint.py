@@ -11,6 +11,16 @@ from typing import Any
 import torch
 
 REQUIRED_KEYS = ("actor", "config")
+LEGACY_WRIST = "flipped"  # the model of every run written before env.robot.wrist existed
+
+
+def upgrade_config(data: dict[str, Any]) -> dict[str, Any]:
+    """A saved run config (a checkpoint's or a run's config.yaml) in today's terms: one written
+    before ``env.robot.wrist`` existed was trained on the flipped wrist, and says so now."""
+    env = data.get("env")
+    if isinstance(env, dict) and isinstance(env.get("robot"), dict) and "wrist" not in env["robot"]:
+        env["robot"]["wrist"] = LEGACY_WRIST
+    return data
 
 
 class CheckpointError(ValueError):
@@ -37,6 +47,8 @@ def read_checkpoint(path: str | Path, required: tuple[str, ...] = REQUIRED_KEYS)
     missing = [k for k in required if not isinstance(ck, dict) or k not in ck]
     if missing:
         raise CheckpointError(f"{p}: not an np_throw checkpoint (no {', '.join(missing)})")
+    if isinstance(ck.get("config"), dict):
+        upgrade_config(ck["config"])
     return ck
 
 

@@ -32,9 +32,15 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
-from np_throw.checkpoint import CheckpointError, UnreadableCheckpoint, load_module_state, read_checkpoint
+from np_throw.checkpoint import (
+    CheckpointError,
+    UnreadableCheckpoint,
+    load_module_state,
+    read_checkpoint,
+    upgrade_config,
+)
 from np_throw.cli import EXPECTED_ERRORS, fail
-from np_throw.config import to_dict
+from np_throw.config import read_yaml, to_dict
 from np_throw.curriculum import Curriculum
 from np_throw.envs import make_env, vecnorm_of
 from np_throw.envs.config import load_env_config
@@ -381,7 +387,7 @@ def resume_trainer(run_dir: Path, overrides: list[str] | None = None) -> Trainer
     cfg_path = run_dir / "config.yaml"
     if not cfg_path.is_file():
         raise FileNotFoundError(f"--resume: {run_dir} holds no run (no {cfg_path.name})")
-    cfg = load_config(cfg_path, overrides)
+    cfg = load_config(upgrade_config(read_yaml(cfg_path)), overrides)
     latest, best = run_dir / "latest.pt", run_dir / "best.pt"
     ck = None
     if latest.is_file():

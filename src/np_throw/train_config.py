@@ -165,9 +165,10 @@ def config_from_dict(data: dict[str, Any]) -> Config:
                   ).validate()
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
-    """A run config from a YAML file's ``env:`` and ``train:`` sections (None: the defaults, the
-    paper's); overrides are ``section.key=value`` strings, e.g. ``train.lr=3e-4``."""
+def load_config(path: str | Path | dict[str, Any] | None = None, overrides: list[str] | None = None) -> Config:
+    """A run config from a YAML file's ``env:`` and ``train:`` sections (or a dict of them; None:
+    the defaults, the paper's); overrides are ``section.key=value`` strings, e.g. ``train.lr=3e-4``."""
     check_sections(overrides, ("env", "train"), "a training run")
-    cfg = config_from_dict({} if path is None else read_yaml(path))
+    data = {} if path is None else path if isinstance(path, dict) else read_yaml(path)
+    cfg = config_from_dict(data)
     return Config(env=load_env_config(cfg.env, overrides), train=with_overrides(cfg.train, "train", overrides))

@@ -7,12 +7,14 @@ robot data, which planning, deployment and system identification share.
 ``sysid`` reads it): ``time`` then the commanded and the measured joint positions and
 velocities. Joints are in UR order (``UR_JOINTS``); units are s, rad, rad/s. The planar joints
 (shoulder_lift, elbow, wrist_1) are UR joints 1-3, at ``ur_offset`` from the model's angles;
-base pan, wrist_2 and wrist_3 are held at ``ur_held`` (both fields of ``PlanConfig``).
+base pan, wrist_2 and wrist_3 are held at ``ur_held`` (both fields of ``PlanConfig``; unset, the
+map of the model's wrist, ``WRIST_MAPS``).
 """
 
 from __future__ import annotations
 
 import hashlib
+import math
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,13 +42,23 @@ ROBOT_LOG_COLUMNS = ["time", *_cols("q_cmd"), *_cols("qd_cmd"), *_cols("q_meas")
 
 UR_PLANAR = (1, 2, 3)  # UR indices of shoulder_lift, elbow, wrist_1
 UR_HELD = (0, 4, 5)  # base pan, wrist_2, wrist_3
+# env.robot.wrist -> (ur_offset, ur_held): UR angles of the planar model's (docs/planning.md)
+WRIST_MAPS = {"paper": ((0.0, 0.0, 0.0), (0.0, math.pi / 2, 0.0)),
+              "flipped": ((0.0, 0.0, math.pi), (0.0, -math.pi / 2, math.pi))}
 
 
 class JointMap(Protocol):
     """The sim -> UR joint map (``PlanConfig`` has it)."""
 
-    ur_offset: list[float]  # rad, UR angle - sim angle for shoulder_lift, elbow, wrist_1
-    ur_held: list[float]  # rad, base pan, wrist_2, wrist_3
+    ur_offset: list[float] | None  # rad, UR angle - sim angle for shoulder_lift, elbow, wrist_1
+    ur_held: list[float] | None  # rad, base pan, wrist_2, wrist_3 (None: the paper wrist's)
+
+
+def joint_map(plan: JointMap) -> tuple[np.ndarray, np.ndarray]:
+    """(ur_offset [3], ur_held [3]) of ``plan``; an unset one is the default (paper) wrist's."""
+    offset, held = WRIST_MAPS["paper"]
+    return (np.asarray(offset if plan.ur_offset is None else plan.ur_offset, dtype=np.float64),
+            np.asarray(held if plan.ur_held is None else plan.ur_held, dtype=np.float64))
 
 
 @dataclass
@@ -78,14 +90,15 @@ def planar_to_ur(q: np.ndarray, plan: JointMap) -> np.ndarray:
     """UR joint angles [..., 6] from planar angles [..., 3] (held joints at ``plan.ur_held``)."""
     q = np.asarray(q, dtype=np.float64)
     out = np.zeros((*q.shape[:-1], N_UR))
-    out[..., list(UR_PLANAR)] = q + np.asarray(plan.ur_offset)
-    out[..., list(UR_HELD)] = np.asarray(plan.ur_held)
+    offset, held = joint_map(plan)
+    out[..., list(UR_PLANAR)] = q + offset
+    out[..., list(UR_HELD)] = held
     return out
 
 
 def ur_to_planar(q_ur: np.ndarray, plan: JointMap) -> np.ndarray:
     """Planar angles [..., 3] from UR joint angles [..., 6]."""
-    return np.asarray(q_ur, dtype=np.float64)[..., list(UR_PLANAR)] - np.asarray(plan.ur_offset)
+    return np.asarray(q_ur, dtype=np.float64)[..., list(UR_PLANAR)] - joint_map(plan)[0]
 
 
 def rates_to_ur(x: np.ndarray) -> np.ndarray:

@@ -45,6 +45,7 @@ from np_throw.ur5e import (
     Trajectory,
     derived_accelerations,
     file_sha256,
+    joint_map,
     read_trajectory,
     ur_to_planar,
 )
@@ -87,7 +88,7 @@ def kinematic_gate(traj: Trajectory, plan: PlanConfig, env: EnvConfig, accel_tol
     out += check_ee_speed(traj.time, geom.ee_speed(q, traj.qd[:, 1:4]), plan.safety, "commanded")
     out += check_clearance(geom.clearance(traj.time, q), plan.safety)
     held = list(UR_HELD)
-    off = np.abs(traj.q[:, held] - np.asarray(plan.ur_held)).max()
+    off = np.abs(traj.q[:, held] - joint_map(plan)[1]).max()
     if off > plan.safety.continuity_tolerance:
         out.append(Violation("joint_position", "base, wrist_2, wrist_3 (held joints) away from plan.ur_held",
                              float(off), plan.safety.continuity_tolerance, float("nan")))
@@ -113,8 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         check_sections(args.overrides, ("deploy", "plan"), "deploy")
         cfg = load_section(DeployConfig, "deploy", args.config, args.overrides)
-        plan = load_section(PlanConfig, "plan", args.config, args.overrides)
         env = load_env_config(args.config)
+        plan = load_section(PlanConfig, "plan", args.config, args.overrides).for_wrist(env.robot.wrist)
         if not args.dry_run and not args.robot_ip:
             raise ValueError("--robot-ip: needed unless --dry-run")
         traj = read_trajectory(args.trajectory)

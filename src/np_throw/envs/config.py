@@ -27,6 +27,7 @@ from np_throw.config import (
 from np_throw.envs.effects import parse_effects
 
 PLANAR_JOINTS = ("shoulder_lift", "elbow", "wrist_1")
+WRISTS = ("paper", "flipped")  # env.robot.wrist: which side of wrist_1 the wrist_2 link is on
 OBJECT_FIELDS = ("mass", "width", "height", "mu_s", "mu_k")  # the object model, in observation order
 # The reward terms of np_throw.envs.task, one weight each in RewardConfig (checked below), and the
 # ones scaled by the batch's success when reward.scale_penalties_by_success is set
@@ -122,6 +123,9 @@ class RobotConfig:
     qdd_limit: float = 40.0  # rad/s^2
     jerk_limit: float = 150.0  # rad/s^3; the action [-1, 1] is scaled by this
     home: list[float] = field(default_factory=lambda: [-math.pi / 4, math.pi / 2, -math.pi / 4])
+    wrist: str = "paper"  # paper: the paper's UR5e wrist (UR wrist_2 = +pi/2, wrist_3 = 0), the wrist_1 ->
+    # wrist_2 offset d5 against the tray normal; flipped: d5 along it (UR wrist_1 + pi, wrist_2 = -pi/2,
+    # wrist_3 = pi; the model of the first shipped policies). docs/planning.md has both maps
     effects: list[dict] = field(default_factory=list)  # model effects found by system identification,
     # applied in order: [{name: delay, params: {delay: 0.02}}, ...] (np_throw.envs.effects)
 
@@ -137,6 +141,7 @@ class RobotConfig:
         for name in ("qd_limit", "qdd_limit", "jerk_limit", "stand_height", "upper_arm", "forearm"):
             check(getattr(self, name) > 0, f"env.robot.{name}", f"must be > 0, got {getattr(self, name)}")
         check(self.armature >= 0, "env.robot.armature", "must be >= 0")
+        check(self.wrist in WRISTS, "env.robot.wrist", f"must be one of {list(WRISTS)}, got {self.wrist!r}")
         for name in ("base_height", "wrist_2_offset", "flange_offset"):
             check(getattr(self, name) > 0, f"env.robot.{name}", f"must be > 0, got {getattr(self, name)}")
         check(len(self.link_masses) == 6 and all(v > 0 for v in self.link_masses), "env.robot.link_masses",

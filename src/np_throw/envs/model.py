@@ -1,9 +1,10 @@
 """The MuJoCo model, built with ``mujoco.MjSpec`` from UR's published data (no downloads).
 
 World frame: x is the throwing direction, z up, the floor at z = 0. The UR5e's planar chain
-(shoulder_lift, elbow, wrist_1) turns about +y; base pan, wrist_2 (pi/2) and wrist_3 (0) are
-fixed at the home pose and baked into the link geometry, so the wrist_1 -> wrist_2 offset
-(d5) points along the tray normal and the wrist_2 -> flange offset (d6) along the throw axis.
+(shoulder_lift, elbow, wrist_1) turns about +y; base pan, wrist_2 and wrist_3 are fixed and
+baked into the link geometry: the wrist_2 -> flange offset (d6) points along the throw axis, the
+wrist_1 -> wrist_2 offset (d5) against the tray normal with the paper's wrist (``robot.wrist``
+paper: UR wrist_2 = +pi/2) and along it with the flipped one (UR wrist_2 = -pi/2).
 A joint angle of 0 points a link along +x; negative angles raise it (UR's convention), and
 the tray is level when the three angles sum to zero.
 
@@ -135,7 +136,7 @@ def build_spec(cfg: EnvConfig, with_object: bool = True) -> mujoco.MjSpec:
                fromto=[0, 0, 0, r.forearm, 0, 0], size=[rad[2], 0, 0], rgba=[0.6, 0.7, 0.8, 1])
 
     wrist = add_link(fore, "wrist", [r.forearm, 0, 0], "wrist_1", 2)
-    d5, d6 = r.wrist_2_offset, r.flange_offset
+    d5, d6 = r.wrist_2_offset * (-1.0 if r.wrist == "paper" else 1.0), r.flange_offset  # d5 along the tray normal
     wrist_mass = masses[3] + masses[4] + masses[5]
     com = (masses[4] * np.array([0, 0, d5]) + masses[5] * np.array([d6, 0, d5])) / wrist_mass
     wrist.mass = wrist_mass

@@ -1,10 +1,10 @@
 """Open-loop throws that need no policy: a segment-wise jerk profile plus a braking law.
 
 ``THROW_SEGMENTS`` was found by ``python -m np_throw.tools.find_throw`` (a small cross-entropy search over
-piecewise-constant normalized jerk, 8 segments of 3 policy steps per joint, scoring clean
-throws: one release, upwards, end-effector below 5 m/s). From the home pose it slides a
-10 cm, 0.5 kg box (mu 0.6) along the tray and releases it once at about 2.5 m/s, landing it
-about 2.2 m from the robot base. After the profile, a braking law brings the arm
+piecewise-constant normalized jerk, 4 segments of 3 policy steps per joint, scoring clean
+throws: one release, upwards, end-effector below 5 m/s; ``--iters 8 --pop 256``, on the paper's
+wrist). From the home pose it releases a 10 cm, 0.5 kg box (mu 0.6) once, at 0.64 s and
+3.4 m/s (1.4 m/s forward, 3.1 m/s up), and it crosses the floor 2.26 m from the robot base. After the profile, a braking law brings the arm
 to rest within the jerk limit.
 """
 
@@ -20,14 +20,10 @@ SEGMENT_STEPS = 3
 BRAKE_STEPS = 24  # policy steps of braking the scripts run after a profile
 # normalized jerk per segment (rows) and joint (shoulder_lift, elbow, wrist_1)
 THROW_SEGMENTS = torch.tensor([
-    [1.0, -0.92, 0.53],
-    [0.19, -0.43, -0.32],
-    [-0.84, -0.68, 0.05],
-    [-0.47, -0.45, -0.34],
-    [0.14, 1.0, -0.13],
-    [0.21, 0.64, 0.69],
-    [0.68, -0.3, 0.31],
-    [-0.63, -0.02, -0.52],
+    [0.49, -0.06, 0.3],
+    [-0.66, -0.07, 0.22],
+    [-0.66, -0.7, 0.08],
+    [-0.16, 0.14, -0.01],
 ])
 
 

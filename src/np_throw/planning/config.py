@@ -3,11 +3,13 @@ the safety gate's limits (``plan.safety``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 from np_throw.config import check, check_finite
 from np_throw.envs.config import RobotConfig
+from np_throw.ur5e import WRIST_MAPS
 
 
 @dataclass
@@ -57,10 +59,11 @@ class PlanConfig:
     brake_time: float = 2.0  # s, longest braking tail
     rest_speed: float = 1e-3  # rad/s, braking ends when every joint is slower than this
     # UR joint angle = sim angle + ur_offset for shoulder_lift, elbow, wrist_1; base pan, wrist_2 and
-    # wrist_3 are held at ur_held. The defaults put a real UR5e's wrist where the planar model has it
-    # (wrist_2 on the tray-normal side of wrist_1): see docs/planning.md.
-    ur_offset: list[float] = field(default_factory=lambda: [0.0, 0.0, math.pi])  # rad
-    ur_held: list[float] = field(default_factory=lambda: [0.0, -math.pi / 2, math.pi])  # rad
+    # wrist_3 are held at ur_held. Unset (null), they are the map of the model's wrist
+    # (env.robot.wrist, np_throw.ur5e.WRIST_MAPS), which puts a real UR5e's wrist where the model
+    # has it: see docs/planning.md.
+    ur_offset: list[float] | None = None  # rad
+    ur_held: list[float] | None = None  # rad
     clearance_pairs: list[str] = field(default_factory=lambda: [
         "tray", "object", "upper_arm_geom", "forearm_geom", "wrist_1_geom", "wrist_2_geom"])  # geoms
     # checked against the stand and the floor (the object against the floor only until release)
@@ -75,7 +78,15 @@ class PlanConfig:
                f"must be > 0 or null, got {self.sim_timestep}")
         for name in ("brake_omega", "brake_time", "rest_speed", "motion_threshold"):
             check(getattr(self, name) > 0, f"plan.{name}", f"must be > 0, got {getattr(self, name)}")
-        check(len(self.ur_offset) == 3, "plan.ur_offset", f"needs 3 values, got {self.ur_offset}")
-        check(len(self.ur_held) == 3, "plan.ur_held", f"needs 3 values, got {self.ur_held}")
+        for name in ("ur_offset", "ur_held"):
+            v = getattr(self, name)
+            check(v is None or len(v) == 3, f"plan.{name}", f"needs 3 values or null, got {v}")
         self.safety.validate()
         return self
+
+    def for_wrist(self, wrist: str) -> PlanConfig:
+        """This config with an unset joint map filled in with that of the model's ``wrist``
+        (``env.robot.wrist``)."""
+        offset, held = WRIST_MAPS[wrist]
+        return dataclasses.replace(self, ur_offset=list(offset) if self.ur_offset is None else self.ur_offset,
+                                   ur_held=list(held) if self.ur_held is None else self.ur_held)

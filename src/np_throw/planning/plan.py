@@ -43,7 +43,15 @@ from np_throw.planning.objects import ObjectModel, parse_object
 from np_throw.planning.safety import SafetyError, Violation, gate
 from np_throw.planning.trajectory import upsample
 from np_throw.rollout import Policy, run_episodes
-from np_throw.ur5e import SUMMARY_FILE, TRAJECTORY_FILES, Trajectory, file_sha256, ur_to_planar, write_trajectory
+from np_throw.ur5e import (
+    SUMMARY_FILE,
+    TRAJECTORY_FILES,
+    Trajectory,
+    file_sha256,
+    joint_map,
+    ur_to_planar,
+    write_trajectory,
+)
 
 
 @dataclass
@@ -249,6 +257,7 @@ def plan_throw(checkpoint: str | Path, target: tuple[float, float], obj: ObjectM
         raise ValueError(f"--target: need R > 0 and Z >= 0 (m), got {target}")
     ov = policy_overrides(plan, obj, overrides)
     policy = Policy(checkpoint, ov)
+    plan = plan.for_wrist(policy.cfg.env.robot.wrist)  # the joint map of the policy's own model
     n = 1 if q0 is not None else plan.candidates
     q0s = None if q0 is None else np.asarray(q0, dtype=np.float64).reshape(1, 3)
     cands = simulate(policy, np.tile([r, z], (n, 1)), np.tile(obj.true_row(), (n, 1)),
@@ -303,9 +312,9 @@ def parse_q0(values: list[float] | None, plan: PlanConfig) -> np.ndarray | None:
     if len(v) == 3:
         return v
     if len(v) == 6:
-        held = v[[0, 4, 5]]
-        if not np.allclose(held, plan.ur_held, atol=1e-3):
-            raise ValueError(f"--q0: base, wrist_2, wrist_3 must be at plan.ur_held {plan.ur_held}, "
+        held, want = v[[0, 4, 5]], joint_map(plan)[1]
+        if not np.allclose(held, want, atol=1e-3):
+            raise ValueError(f"--q0: base, wrist_2, wrist_3 must be at plan.ur_held {want.tolist()}, "
                              f"got {held.tolist()}")
         return ur_to_planar(v, plan)
     raise ValueError(f"--q0: expected 3 planar or 6 UR joint angles, got {len(v)}")
@@ -367,6 +376,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         check_sections(args.overrides, ("env", "plan"), "plan")
         plan = load_section(PlanConfig, "plan", args.config, plan_ov)
+        plan = plan.for_wrist(Policy(args.checkpoint, env_ov).cfg.env.robot.wrist)
         obj = parse_object(args.object)
         q0 = parse_q0(args.q0, plan)
         result = plan_throw(args.checkpoint, tuple(args.target), obj, q0, plan, env_ov, progress=sys.stderr.isatty())

@@ -158,9 +158,9 @@ def main(argv: list[str] | None = None) -> None:
         p.add_argument("--out", required=True, help="output directory")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
         p.add_argument("--plan-config", default=None,
-                       help="YAML with a plan: section for the UR <-> model joint map (default: built-in)")
+                       help="YAML with a plan: section for the UR <-> model joint map (default: env.robot.wrist's)")
         p.add_argument("overrides", nargs="*", help="section.key=value, e.g. sysid.holdout=0.5 or "
-                       "plan.ur_offset=[0,0,0] (the paper's own logs)")
+                       "plan.ur_offset=[0,0,0]")
 
     p = sub.add_parser("excite", help="minimum-jerk excitation trajectories (500 Hz command streams)")
     common(p)
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         cfg = load_sysid_run(args.config, [o for o in args.overrides if not o.startswith("plan.")])
         args.plan = load_section(PlanConfig, "plan", args.plan_config,
-                                 [o for o in args.overrides if o.startswith("plan.")])
+                                 [o for o in args.overrides if o.startswith("plan.")]).for_wrist(cfg.env.robot.wrist)
         {"excite": cmd_excite, "fit": cmd_fit, "diagnose": cmd_diagnose,
          "diagnose-throws": cmd_diagnose_throws}[args.command](args, cfg)
     except (LogError, *EXPECTED_ERRORS) as err:

@@ -1,7 +1,7 @@
 """Measured logs prepared for simulation: references on the physics grid, samples to compare.
 
 UR joint angles map to the planar model's with ``PlanConfig.ur_offset`` (the same map that
-``plan`` exports with; the paper's own logs use ``plan.ur_offset=[0, 0, 0]``).
+``plan`` exports with; the default, the paper's wrist, maps the paper's own logs as they are).
 The commanded positions and velocities of a log are interpolated onto the physics grid by
 cubic Hermite interpolation, which reproduces a constant-jerk segment (the policy's
 commands between two 20 Hz rows) exactly and a 500 Hz stream to well below encoder
