@@ -143,7 +143,7 @@ def record(n: int = 2, **given: torch.Tensor) -> task.StepRecord:
     zeros, no = torch.zeros(n, 2), torch.zeros(n, dtype=torch.bool)
     base = {"live": ~no, "thrown": no, "released": no, "p_obj": zeros, "v_obj": zeros, "p_target": torch.ones(n, 2),
             "qd": torch.zeros(n, 3), "qdd": torch.zeros(n, 3), "jerk": torch.zeros(n, 3), "entered": no,
-            "crossed_now": no, "cross_err": torch.zeros(n)}
+            "crossed_now": no, "cross_err": torch.zeros(n), "decided_now": no, "decided_before": no}
     return task.StepRecord(**{**base, **given})
 
 
@@ -172,6 +172,19 @@ def test_reward_terms_match_definitions() -> None:
     torch.testing.assert_close(total, expect)
     cfg.scale_penalties_by_success = False
     assert task.total_reward(terms, cfg)[0] < total[0] - 100
+
+
+def test_the_outcome_term_grades_every_throw_once_and_the_flight_terms_stop_after_it() -> None:
+    err = torch.tensor([0.0, 0.3, 1.0, 0.3])
+    rec = record(n=4, decided_now=torch.tensor([True, True, True, False]), cross_err=err,
+                 thrown=torch.ones(4, dtype=torch.bool), p_obj=torch.zeros(4, 2),
+                 decided_before=torch.tensor([False, False, False, True]))
+    terms = task.reward_terms(rec, EnvConfig().reward, 0.25)
+    a = EnvConfig().reward.outcome_kernel_a
+    torch.testing.assert_close(terms["outcome"], torch.tensor([1.0, 1 / math.cosh(0.3 * a), 1 / math.cosh(a), 0.0]))
+    assert terms["outcome"][1] > 3 * terms["outcome"][2]  # a 0.3 m miss is worth three times a 1 m one
+    assert terms["position_error"][3] == 0 and terms["live_thrown"][3] == 0  # decided before: no flight terms
+    assert terms["position_error"][:3].gt(0).all() and terms["live_thrown"][:3].eq(1).all()
 
 
 def test_env_reward_is_weighted_sum_of_logged_terms() -> None:
@@ -218,17 +231,47 @@ def test_ground_contact_terminates() -> None:
     assert out["next", "outcome", "success"].item() == 0
 
 
-def test_time_limit_truncates() -> None:
-    env = make_env(num_envs=2, normalize=False, overrides=["env.task.horizon=5"])
+@pytest.mark.parametrize("end_at_rest", [False, True])
+def test_the_horizon_is_the_tasks_end_a_termination_that_decides_the_outcome(end_at_rest: bool) -> None:
+    """At task.horizon the episode terminates (GAE bootstraps nothing beyond it) and the outcome
+    term pays the closest approach once; an arm at rest with the object on the tray does not end it."""
+    env = make_env(num_envs=2, normalize=False,
+                   overrides=["env.task.horizon=5", f"env.task.end_at_rest={str(end_at_rest).lower()}",
+                              "env.reward.outcome=1.0"])
     td = env.reset()
-    truncated = []
+    ends, outcome = [], []
     for _ in range(5):
         td["action"] = torch.zeros(2, 3)
         out = env.step(td)
-        truncated.append(out["next", "truncated"].squeeze(-1))
+        ends.append(out["next", "terminated"].squeeze(-1) & ~out["next", "truncated"].squeeze(-1))
+        outcome.append(out["next", "reward_terms", "outcome"].squeeze(-1))
         td = out["next"]
-    assert truncated[-1].all()
-    assert not torch.stack(truncated[:-1]).any()
+    assert ends[-1].all() and not torch.stack(ends[:-1]).any()
+    assert (outcome[-1] > 0).all() and not torch.stack(outcome[:-1]).any()
+    err = out["next", "outcome", "error"].squeeze(-1)
+    torch.testing.assert_close(outcome[-1], 1 / torch.cosh(env.base_env.cfg.reward.outcome_kernel_a * err))
+
+
+def test_end_at_rest_goes_on_after_the_landing_until_the_arm_rests() -> None:
+    """With task.end_at_rest an episode does not end when the object lands but once the arm is at
+    rest (here the scripted profile slowed down, so the object falls off early while the arm
+    still moves); the outcome is decided once and stays as decided."""
+    from np_throw.envs.scripted import THROW_SEGMENTS, run_profile
+
+    kw = dict(q0=torch.tensor(EnvConfig().robot.home), target=torch.tensor([3.0, 0.0]),
+              object=torch.tensor([0.5, 0.1, 0.1, 0.6, 0.6]))
+    runs = {}
+    for end_at_rest in (False, True):
+        env = make_env(num_envs=1, normalize=False, overrides=[f"env.task.end_at_rest={str(end_at_rest).lower()}"])
+        steps: list = []
+        out = run_profile(env, THROW_SEGMENTS, 64, segment_steps=6, record=steps, record_keys=(("integrator", "x"),),
+                          **kw)
+        alive = [s for s in steps if s["alive"].item()]
+        runs[end_at_rest] = (out["outcome", "cross_x"].item(), len(alive), steps[len(alive)]["integrator", "x"])
+    (x_land, n_land, _), (x_rest, n_rest, state) = runs[False], runs[True]
+    assert x_rest == pytest.approx(x_land) and n_land < n_rest < 64
+    assert (state[0, 1].abs() < EnvConfig().task.rest_speed).all()  # the arm's state when its episode ended
+    assert (state[0, 2].abs() < EnvConfig().task.rest_acc).all()
 
 
 # ---------------------------------------------------------------- bad input

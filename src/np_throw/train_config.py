@@ -21,7 +21,7 @@ from np_throw.config import (
     with_overrides,
 )
 from np_throw.envs.config import EnvConfig, RewardConfig, load_env_config
-from np_throw.modules import MATMUL_DTYPES
+from np_throw.modules import ACTION_DISTS, MATMUL_DTYPES
 
 
 @dataclass
@@ -63,7 +63,12 @@ class TrainConfig:
     # training time (wall_time_s in progress.csv, kept across --resume); None: frames only
     actor_hidden: list[int] = field(default_factory=lambda: [1024, 512, 256, 128, 64])  # GELU MLP widths
     critic_hidden: list[int] = field(default_factory=lambda: [1024, 512, 256, 128, 64])
-    init_log_std: float = 0.0  # state-independent log std of the Gaussian before the tanh
+    init_log_std: float = 0.0  # state-independent log std of the Gaussian
+    action_dist: str = "normal"  # normal: a Gaussian with an unbounded mean, its sample clipped to
+    # [-1, 1] by the env, means beyond +-bounds_soft penalized (the authors' rl_games policy);
+    # tanh_normal: the Gaussian squashed by tanh (the policies before this option)
+    bounds_coef: float = 0.001  # normal: weight of sum_j relu(|mean_j| - bounds_soft)^2 in the loss
+    bounds_soft: float = 1.1  # normal: the soft bound on the mean
     lr: float = 1e-3  # Adam learning rate (start)
     lr_schedule: str = "adaptive"  # adaptive (KL-driven, as rl-games) | fixed
     kl_target: float = 0.008  # adaptive schedule: lr / 1.5 above 2x, x 1.5 below 0.5x
@@ -76,6 +81,11 @@ class TrainConfig:
     minibatch_size: int = 16384
     clip: float = 0.2  # PPO ratio clip
     critic_coef: float = 2.0
+    critic_lr: float | None = 1e-3  # the critic's own Adam learning rate (fixed; the actor's follows
+    # the KL); None: one optimizer for both at the actor's rate (the policies before this option)
+    critic_max_grad_norm: float = 1.0  # the critic's own gradient clip (with critic_lr)
+    value_norm: bool = True  # the critic learns returns normalized by their running mean and std
+    # (updated each iteration); its output, for GAE, is in return units
     reward_scale: float = 1.0  # the env's rewards x this before GAE and the critic (a TorchRL
     # RewardScaling transform; progress.csv still logs the unscaled returns)
     entropy_coef: float = 0.0
@@ -120,6 +130,14 @@ class TrainConfig:
         check(self.max_wall_time_s is None or self.max_wall_time_s > 0, "train.max_wall_time_s",
                f"must be > 0 or null, got {self.max_wall_time_s}")
         check(0 < self.gamma <= 1 and 0 < self.lmbda <= 1, "train.gamma", "gamma and lmbda must be in (0, 1]")
+        check(self.action_dist in ACTION_DISTS, "train.action_dist",
+              f"must be one of {list(ACTION_DISTS)}, got {self.action_dist!r}")
+        check(self.bounds_coef >= 0 and self.bounds_soft > 0, "train.bounds_coef",
+              f"bounds_coef must be >= 0 and bounds_soft > 0, got {self.bounds_coef}, {self.bounds_soft}")
+        check(self.critic_lr is None or self.critic_lr > 0, "train.critic_lr",
+              f"must be > 0 or null, got {self.critic_lr}")
+        check(self.critic_max_grad_norm > 0, "train.critic_max_grad_norm",
+              f"must be > 0, got {self.critic_max_grad_norm}")
         check(self.lr_schedule in ("adaptive", "fixed"), "train.lr_schedule",
                f"must be adaptive or fixed, got {self.lr_schedule!r}")
         check(all(int(h) >= 1 for h in self.actor_hidden + self.critic_hidden), "train.actor_hidden",

@@ -49,7 +49,7 @@ def make_env(cfg: EnvConfig | str | Path | dict | None = None, num_envs: int = 1
     if normalize:
         transforms.append(RunningNorm(in_keys=POLICY_KEYS + CRITIC_OBS_KEYS, reduce_batch_dims=True,
                                       decay=cfg.task.obs_norm_decay))
-    transforms += [StepCounter(cfg.task.horizon), RewardSum()]
+    transforms += [StepCounter(), RewardSum()]  # the base env ends episodes at task.horizon (terminated)
     return TransformedEnv(base, Compose(*transforms))
 
 

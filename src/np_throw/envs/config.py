@@ -32,14 +32,17 @@ OBJECT_FIELDS = ("mass", "width", "height", "mu_s", "mu_k")  # the object model,
 # The reward terms of np_throw.envs.task, one weight each in RewardConfig (checked below), and the
 # ones scaled by the batch's success when reward.scale_penalties_by_success is set
 REWARD_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success", "joint_vel", "joint_acc", "jerk",
-                "crossing", "landing")
+                "crossing", "landing", "outcome")
+OBJECT_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success")  # per-step terms of the
+# object's flight: with task.end_at_rest they stop once the outcome is decided
 PENALTY_TERMS = ("joint_vel", "joint_acc", "jerk")
 # physical bounds of a configuration (config ranges and the rows of evaluate --configs)
 OBJECT_MASS_MAX = 5.0  # kg, the UR5e's payload
 OBJECT_HEIGHT_MAX = 0.5  # m
 TARGET_R = (0.0, 10.0)  # m, horizontal target distance
 TARGET_Z = (0.0, 5.0)  # m, target elevation
-REWARD_SETTINGS = ("landing_kernel_a", "kernel_a", "scale_penalties_by_success", "after_release_only")  # the
+REWARD_SETTINGS = ("landing_kernel_a", "outcome_kernel_a", "kernel_a", "scale_penalties_by_success",
+                   "after_release_only")  # the
 # other fields of RewardConfig
 
 
@@ -270,7 +273,11 @@ class RewardConfig:
     landing: float = 0.0  # not in the paper: one-time bonus 2 K(|x_c - r_t|; landing_kernel_a) when
     # the object first crosses the basket height, hit or miss (a wide kernel that pays far misses
     # for getting closer; 0 keeps the paper's reward)
+    outcome: float = 0.0  # not in the paper: one-time 2 K(error; outcome_kernel_a) in the step the
+    # outcome is decided (the crossing, or the episode's end without one: then the closest
+    # approach counts), so that every throw is graded by how far it lands from the target
     landing_kernel_a: float = 1.0  # 1/m
+    outcome_kernel_a: float = 2.0  # 1/m; 2 K(0.3 m) = 0.84, 2 K(1 m) = 0.27, 2 K(2 m) = 0.04
     kernel_a: float = 4.0  # 1/m, success kernel K(r; a) = 1 / (e^{ar} + e^{-ar})
     scale_penalties_by_success: bool = True  # penalties x batch mean of the success term
     after_release_only: list[str] = field(default_factory=list)  # not in the paper: terms that
@@ -281,6 +288,7 @@ class RewardConfig:
         """Raise ConfigError naming the first bad field; return self."""
         check(self.kernel_a > 0, "env.reward.kernel_a", "must be > 0")
         check(self.landing_kernel_a > 0, "env.reward.landing_kernel_a", "must be > 0")
+        check(self.outcome_kernel_a > 0, "env.reward.outcome_kernel_a", "must be > 0")
         bad = [t for t in self.after_release_only if t not in REWARD_TERMS]
         check(not bad, "env.reward.after_release_only", f"unknown reward terms {bad}; known: {list(REWARD_TERMS)}")
         return self
@@ -306,6 +314,12 @@ class TaskConfig:
     # but the tray ends the episode like touching the floor (a failed throw). Without it an
     # object that falls back onto the arm and rests there counts as flying and earns the live
     # term every step
+    end_at_rest: bool = False  # not in the paper: once the outcome is decided (crossing, object
+    # on the floor or on the arm) the object's per-step terms stop and the episode goes on until
+    # the arm is at rest (commanded |qd| < rest_speed and |qdd| < rest_acc on every joint), so
+    # that bringing the arm to rest is trained; false: it ends when the object lands
+    rest_speed: float = 0.05  # rad/s
+    rest_acc: float = 1.0  # rad/s^2
     thrown_on_arm: bool = True  # the object touching the arm counts as thrown (the paper's flag:
     # no contact with the tray). false: it does not, so an object resting on the arm earns no
     # live term and the exploit above pays nothing without ending the episode on every touch
@@ -317,6 +331,7 @@ class TaskConfig:
         check(self.action_type in ("jerk", "acceleration", "velocity"), "env.task.action_type",
               f"must be jerk, acceleration or velocity, got {self.action_type!r}")
         check(self.obs_history >= 1, "env.task.obs_history", f"must be >= 1, got {self.obs_history}")
+        check(self.rest_speed > 0 and self.rest_acc > 0, "env.task.rest_speed", "rest_speed and rest_acc must be > 0")
         check(0.0 < self.obs_norm_decay <= 1.0, "env.task.obs_norm_decay",
               f"must be in (0, 1], got {self.obs_norm_decay}")
         return self

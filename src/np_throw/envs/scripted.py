@@ -2,9 +2,10 @@
 
 ``THROW_SEGMENTS`` was found by ``python -m np_throw.tools.find_throw`` (a small cross-entropy search over
 piecewise-constant normalized jerk, 4 segments of 3 policy steps per joint, scoring clean
-throws: one release, upwards, end-effector below 5 m/s; ``--iters 8 --pop 256``, on the paper's
-wrist). From the home pose it releases a 10 cm, 0.5 kg box (mu 0.6) once, at 0.64 s and
-3.4 m/s (1.4 m/s forward, 3.1 m/s up), and it crosses the floor 2.26 m from the robot base. After the profile, a braking law brings the arm
+throws: one release, upwards, end-effector below 5 m/s; ``--iters 8 --pop 256``, on the
+paper's wrist). From the home pose it releases a 10 cm, 0.5 kg box (mu 0.6) once, at 0.64 s and
+3.4 m/s (1.4 m/s forward, 3.1 m/s up), and it crosses the floor 2.26 m from the robot base.
+After the profile, a braking law brings the arm
 to rest within the jerk limit.
 """
 

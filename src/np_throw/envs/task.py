@@ -15,7 +15,7 @@ from dataclasses import dataclass, fields
 
 import torch
 
-from np_throw.envs.config import PENALTY_TERMS, REWARD_TERMS, RewardConfig
+from np_throw.envs.config import OBJECT_TERMS, PENALTY_TERMS, REWARD_TERMS, RewardConfig
 
 # ---------------------------------------------------------------- reward terms
 
@@ -85,13 +85,16 @@ class StepRecord:
     entered: torch.Tensor  # bool, the object crossed into the basket this step
     crossed_now: torch.Tensor  # bool, it crossed the basket height this step, anywhere
     cross_err: torch.Tensor  # m, |x_c - r_t| once crossed, else the closest approach
+    decided_now: torch.Tensor  # bool, the outcome was decided in this step
+    decided_before: torch.Tensor  # bool, it was decided in an earlier step (the object's terms stop)
 
 
 def reward_terms(rec: StepRecord, cfg: RewardConfig, radius: float) -> dict[str, torch.Tensor]:
     """The paper's seven raw terms plus the optional one-time bonuses, keyed as ``REWARD_TERMS``
-    (the weights of ``RewardConfig``); each [N]."""
+    (the weights of ``RewardConfig``); each [N]. The object's terms (``OBJECT_TERMS``) are 0 in
+    the steps after its outcome was decided."""
     dist = position_error(rec.p_obj, rec.p_target)
-    return {
+    terms = {
         "live_thrown": live_thrown(rec.live, rec.thrown),
         "position_error": dist,
         "velocity_to_target": velocity_to_target(rec.v_obj, rec.p_obj, rec.p_target),
@@ -101,7 +104,10 @@ def reward_terms(rec: StepRecord, cfg: RewardConfig, radius: float) -> dict[str,
         "jerk": jerk(rec.jerk),
         "crossing": crossing(rec.entered, rec.cross_err, cfg.kernel_a),
         "landing": crossing(rec.crossed_now, rec.cross_err, cfg.landing_kernel_a),
+        "outcome": crossing(rec.decided_now, rec.cross_err, cfg.outcome_kernel_a),
     }
+    flying = (~rec.decided_before).to(dist.dtype)
+    return {k: v * flying if k in OBJECT_TERMS else v for k, v in terms.items()}
 
 
 def total_reward(terms: dict[str, torch.Tensor], cfg: RewardConfig,
@@ -155,6 +161,11 @@ class Outcome:
         fresh = Outcome.zeros(int(mask.sum()), self.cross_x.dtype)
         for f in fields(self):
             getattr(self, f.name)[mask] = getattr(fresh, f.name)
+
+    def keep(self, mask: torch.Tensor, old: dict[str, torch.Tensor]) -> None:
+        """Put back the values of ``old`` (an ``as_dict`` of clones) in the episodes in ``mask``."""
+        for f in fields(self):
+            getattr(self, f.name)[mask] = old[f.name][mask]
 
     def as_dict(self) -> dict[str, torch.Tensor]:
         """Field name -> tensor."""

@@ -6,8 +6,10 @@ Per step (order of hooks):
    inactive joints hold their initial angle.
 2. :class:`~np_throw.envs.physics.BatchSim` tracks it with the PD actuators for n_sub
    physics steps, switching the object's friction between mu_s and mu_k on slip.
-3. Task functions update the episode outcome, the reward terms and the termination
-   (object on the floor; arm or tray on the stand or floor; numerical failure truncates).
+3. Task functions update the episode outcome, the reward terms and the termination: the
+   object on the floor (or, with ``task.end_at_rest``, the outcome decided and the arm at
+   rest), arm or tray on the stand or floor, or ``task.horizon`` steps (the task's end, a
+   termination); a numerical failure truncates.
 4. Observations: ``("policy", "object" | "target")`` (the observed estimate and the target;
    the integrator adds q, qd, qdd and last action) and the privileged ``("critic", ...)``.
 
@@ -126,6 +128,7 @@ class ThrowEnv(EnvBase):
         self._prev_xz = torch.zeros(n, 2, dtype=f64)
         self._prev_contact = torch.ones(n, dtype=torch.bool)
         self._outcome = task.Outcome.zeros(n, f64)
+        self._decided = torch.zeros(n, dtype=torch.bool)  # the episode's outcome is final
         self._staged: TensorDict | None = None
         self._substeps: list[SubstepLog] | None = None
         self._make_specs()
@@ -250,6 +253,7 @@ class ThrowEnv(EnvBase):
         self._steps[ids_t] = 0
         self._prev_xz[ids_t] = torch.from_numpy(self.sim.obj_pos[ids][:, :2].copy())
         self._prev_contact[ids_t] = True
+        self._decided[ids_t] = False
         m = torch.zeros(self.num_envs, dtype=torch.bool)
         m[ids_t] = True
         self._outcome.reset(m)
@@ -287,28 +291,45 @@ class ThrowEnv(EnvBase):
         t0 = self._steps.to(torch.float64) * self.n_sub * self.dt
         was_success = self._outcome.success.clone()
         was_crossed = self._outcome.crossed.clone()
+        was_decided = self._decided.clone()
+        at_rest_mode = self.cfg.task.end_at_rest
+        frozen = self._outcome.as_dict() if at_rest_mode and was_decided.any() else None
+        if frozen is not None:
+            frozen = {k: v.clone() for k, v in frozen.items()}
         z_cross = torch.maximum(self._target[:, 1], 0.5 * torch.hypot(self._obj_true[:, 1], self._obj_true[:, 2]))
         task.update_outcome(
             self._outcome, obj_xz=rec.obj_xz, obj_vxz=rec.obj_vxz, contact=rec.contact, prev_xz=self._prev_xz,
             prev_contact=self._prev_contact, ee_speed=rec.ee_speed, target=self._target,
             z_cross=z_cross, t0=t0, dt=self.dt, radius=self.cfg.task.success_radius,
         )
+        if frozen is not None:  # a decided outcome stays as it was decided
+            self._outcome.keep(was_decided, frozen)
         self._prev_xz = rec.obj_xz[:, -1].clone()
         self._prev_contact = rec.contact[:, -1].clone()
         self._steps += 1
         arm_hit = rec.arm_contact.any(1) & ~failed
         self._outcome.arm_hit |= arm_hit
-        ended = rec.floor_contact | rec.robot_env_contact | (arm_hit & self.cfg.task.end_on_arm_contact)
+        landed = rec.floor_contact | (arm_hit & self.cfg.task.end_on_arm_contact)
+        timeout = self._steps >= self.cfg.task.horizon  # the task's end: terminal, nothing to bootstrap
+        last = cmd[:, -1]
+        decided = was_decided | self._outcome.crossed | landed | rec.robot_env_contact | timeout
+        if at_rest_mode:
+            resting = ((last[:, 1].abs() < self.cfg.task.rest_speed).all(-1)
+                       & (last[:, 2].abs() < self.cfg.task.rest_acc).all(-1))
+            ended = rec.robot_env_contact | (decided & resting) | timeout
+        else:
+            ended = landed | rec.robot_env_contact | timeout
         terminated = ended & ~failed
+        self._decided = decided & ~failed
         thrown = ~rec.contact[:, -1]
         if not self.cfg.task.thrown_on_arm:
             thrown &= ~rec.arm_contact[:, -1]
-        last = cmd[:, -1]
         step = task.StepRecord(
             live=~terminated, thrown=thrown, released=self._outcome.released, p_obj=rec.obj_xz[:, -1],
             v_obj=rec.obj_vxz[:, -1], p_target=self._target, qd=last[:, 1], qdd=last[:, 2], jerk=last[:, 3],
             entered=self._outcome.success & ~was_success, crossed_now=self._outcome.crossed & ~was_crossed,
-            cross_err=self._outcome.error,
+            cross_err=self._outcome.error, decided_now=decided & ~was_decided & ~failed,
+            decided_before=was_decided & at_rest_mode,
         )
         terms = task.reward_terms(step, self.cfg.reward, self.cfg.task.success_radius)
         reward = task.total_reward(terms, self.cfg.reward, released=step.released)
