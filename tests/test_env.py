@@ -558,3 +558,24 @@ def test_whole_run_normalization_of_a_constant_feature_is_finite() -> None:
             if value.is_floating_point():
                 assert torch.isfinite(value).all(), key
     assert vecnorm_of(env).decay == 1.0 and td["policy", "object"].abs().max() < 1.0
+
+
+def test_a_partial_reset_counts_only_the_envs_that_reset() -> None:
+    """The whole-run statistics after a partial reset are those of every observation once: the
+    envs that did not reset are not counted again."""
+    n = 8
+    raw, normed = make_env(num_envs=n, seed=5, normalize=False), make_env(num_envs=n, seed=5)
+    key = ("policy", "object")
+    td_raw, td_n = raw.reset(), normed.reset()
+    seen = [td_raw[key]]
+    mask = torch.zeros(n, 1, dtype=torch.bool)
+    mask[:3] = True  # three envs reset, five go on
+    for td, _env in ((td_raw, raw), (td_n, normed)):
+        td.set("_reset", mask.clone())
+    td_raw, td_n = raw.reset(td_raw), normed.reset(td_n)
+    seen.append(td_raw[key][:3])
+    seen = torch.cat(seen)
+    vn = vecnorm_of(normed)
+    torch.testing.assert_close(vn.loc[key], seen.mean(0), atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(vn.scale[key], seen.std(0, correction=0), atol=1e-4, rtol=1e-4)
+    assert int(vn._count[key].max()) == n + 3  # rows counted

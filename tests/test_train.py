@@ -183,7 +183,8 @@ def test_rescored_actions_give_a_zero_kl_before_the_update(tmp_path: Path, matmu
     from np_throw.train import Trainer
     from np_throw.train_config import load_config
 
-    trainer = Trainer(load_config(ROOT / "configs" / "tiny.yaml", [f"train.matmul_dtype={matmul_dtype}"]), tmp_path)
+    trainer = Trainer(load_config(ROOT / "configs" / "tiny.yaml", [f"train.matmul_dtype={matmul_dtype}",
+                                                                  "train.action_dist=tanh_normal"]), tmp_path)
     with torch.no_grad():
         trainer.actor.module[0].module.body.mlp[-1].bias.fill_(9.0)
         t = trainer.cfg.train

@@ -11,15 +11,25 @@ from typing import Any
 import torch
 
 REQUIRED_KEYS = ("actor", "config")
-LEGACY_WRIST = "flipped"  # the model of every run written before env.robot.wrist existed
+# (section path, field) -> the value every run written before the field existed had
+LEGACY_VALUES = {
+    (("env", "robot"), "wrist"): "flipped",
+    (("train",), "action_dist"): "tanh_normal",
+    (("train",), "critic_lr"): None,
+    (("train",), "value_norm"): False,
+}
 
 
 def upgrade_config(data: dict[str, Any]) -> dict[str, Any]:
-    """A saved run config (a checkpoint's or a run's config.yaml) in today's terms: one written
-    before ``env.robot.wrist`` existed was trained on the flipped wrist, and says so now."""
-    env = data.get("env")
-    if isinstance(env, dict) and isinstance(env.get("robot"), dict) and "wrist" not in env["robot"]:
-        env["robot"]["wrist"] = LEGACY_WRIST
+    """A saved run config (a checkpoint's or a run's config.yaml, a whole dump) in today's terms:
+    a field it lacks because it was written before the field existed gets the value that run
+    had (``LEGACY_VALUES``: e.g. the flipped wrist), not today's default."""
+    for (path, key), value in LEGACY_VALUES.items():
+        section = data
+        for name in path:
+            section = section.get(name) if isinstance(section, dict) else None
+        if isinstance(section, dict) and section and key not in section:
+            section[key] = value
     return data
 
 

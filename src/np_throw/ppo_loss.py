@@ -67,7 +67,9 @@ class ThrowPPOLoss(ClipPPOLoss):
     def critic_loss(self, tensordict: TensorDictBase) -> torch.Tensor:
         """critic_coef x mean squared error of the value, in normalized units when the critic has a ValueNorm."""
         value = self.critic(tensordict.select(*self.critic.in_keys).copy()).get("state_value")
-        target = tensordict.get(self.tensor_keys.value_target)
+        target = tensordict.get(self.tensor_keys.value_target, None)
+        if target is None:
+            raise KeyError(f"the batch has no {self.tensor_keys.value_target!r}: run GAE on it before the loss")
         norm = value_norm_of(self.critic)
         if norm is not None:
             value, target = norm.normalize(value), norm.normalize(target)

@@ -28,7 +28,6 @@ import yaml
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs.transforms import RewardScaling
-from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
@@ -45,8 +44,9 @@ from np_throw.curriculum import Curriculum
 from np_throw.envs import make_env, vecnorm_of
 from np_throw.envs.config import load_env_config
 from np_throw.evaluate import FixedConfigsEval
-from np_throw.modules import make_actor, make_critic
+from np_throw.modules import make_actor, make_critic, value_norm_of
 from np_throw.numerics import PROBE_ROWS, resolve
+from np_throw.ppo_loss import ThrowPPOLoss
 from np_throw.train_config import Config, load_config, staged_reward
 
 # glibc maps and unmaps big tensors over and over on this machine kind; these made the
@@ -57,14 +57,16 @@ CHECKPOINT_KEYS = ("actor", "critic", "iteration", "frames", "wall", "lr", "best
 TMP_SUFFIX = ".tmp"  # a file being written; renamed into place when complete
 PROGRESS_COLUMNS = [
     "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
-    "success_rate", "mean_error_m", "loss_objective", "loss_critic", "loss_entropy", "kl", "entropy", "lr",
+    "success_rate", "mean_error_m", "loss_objective", "loss_critic", "loss_entropy", "loss_bounds", "kl", "kl_approx",
+    "entropy", "lr",
     "action_std", "curriculum_level", "reward_stage", "collect_s", "update_s", "eval_success", "eval_error_m",
     "eval_s",
 ]
 
-# progress.csv column -> ClipPPOLoss output it averages over the minibatches
+# progress.csv column -> ThrowPPOLoss output it averages over the minibatches ("kl" is the exact KL
+# between the collecting and the current Gaussians, which drives the adaptive lr)
 LOSS_LOGS = {"loss_objective": "loss_objective", "loss_critic": "loss_critic", "loss_entropy": "loss_entropy",
-             "kl": "kl_approx"}
+             "loss_bounds": "loss_bounds", "kl": "kl_exact", "kl_approx": "kl_approx", "entropy": "entropy_gaussian"}
 
 
 def resolve_device(name: str) -> torch.device:
@@ -94,13 +96,22 @@ class Trainer:
             print(warning, file=sys.stderr, flush=True)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         dtype = self.numerics.chosen
-        self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device, dtype)
-        self.critic = make_critic(self.env, t.critic_hidden, self.device, dtype)
+        self.actor = make_actor(self.env, t.actor_hidden, t.init_log_std, self.device, dtype, t.action_dist)
+        self.critic = make_critic(self.env, t.critic_hidden, self.device, dtype, t.value_norm)
         self.gae = GAE(gamma=t.gamma, lmbda=t.lmbda, value_network=self.critic, average_gae=False)
-        self.loss = ClipPPOLoss(self.actor, self.critic, clip_epsilon=t.clip, entropy_bonus=t.entropy_coef > 0,
-                                entropy_coeff=t.entropy_coef, critic_coeff=t.critic_coef,
-                                loss_critic_type="l2", normalize_advantage=t.normalize_advantage)
-        self.optim = torch.optim.Adam(self.loss.parameters(), lr=t.lr)
+        self.loss = ThrowPPOLoss(self.actor, self.critic, clip=t.clip, entropy_coef=t.entropy_coef,
+                                 critic_coef=t.critic_coef, normalize_advantage=t.normalize_advantage,
+                                 bounds_coef=t.bounds_coef if t.action_dist == "normal" else 0.0,
+                                 bounds_soft=t.bounds_soft)
+        actor_params, critic_params = list(self.actor.parameters()), list(self.critic.parameters())
+        if t.critic_lr is None:  # one optimizer at the actor's (KL-driven) rate
+            self.optim = torch.optim.Adam(actor_params + critic_params, lr=t.lr)
+            self.critic_optim = None
+            self.clip_groups = [(actor_params + critic_params, t.max_grad_norm)]
+        else:  # the critic apart: its own fixed rate and gradient clip
+            self.optim = torch.optim.Adam(actor_params, lr=t.lr)
+            self.critic_optim = torch.optim.Adam(critic_params, lr=t.critic_lr)
+            self.clip_groups = [(actor_params, t.max_grad_norm), (critic_params, t.critic_max_grad_norm)]
         self.lr = t.lr
         self.iteration, self.frames, self.wall = 0, 0, 0.0
         self.best_success = -1.0
@@ -122,6 +133,7 @@ class Trainer:
         vn = vecnorm_of(self.env)
         return {
             "actor": self.actor.state_dict(), "critic": self.critic.state_dict(), "optim": self.optim.state_dict(),
+            "critic_optim": None if self.critic_optim is None else self.critic_optim.state_dict(),
             "vecnorm": None if vn is None else vn.state_dict(), "iteration": self.iteration, "frames": self.frames,
             "wall": self.wall, "lr": self.lr, "best_success": self.best_success, "config": to_dict(self.cfg),
             "curriculum_level": self.level, "numerics": asdict(self.numerics),
@@ -155,6 +167,8 @@ class Trainer:
         if "optim" in ck:
             try:
                 self.optim.load_state_dict(ck["optim"])
+                if self.critic_optim is not None and ck.get("critic_optim") is not None:
+                    self.critic_optim.load_state_dict(ck["critic_optim"])
             except (ValueError, KeyError) as err:
                 raise CheckpointError(f"{path}: its optimizer state does not fit this run ({err})") from None
         else:  # a shipped checkpoint (checkpoints/) keeps no optimizer state
@@ -221,7 +235,11 @@ class Trainer:
             if t.rescore_actions:
                 self.rescore(batch)
             self.gae(batch)
+            norm = value_norm_of(self.critic)
+            if norm is not None:  # the critic's targets of this batch set its scale
+                norm.update(batch.get(self.loss.tensor_keys.value_target))
         flat = batch.reshape(-1)
+        optims = [o for o in (self.optim, self.critic_optim) if o is not None]
         n = flat.shape[0]
         mb = min(t.minibatch_size, n)
         logs: dict[str, list[float]] = {name: [] for name in LOSS_LOGS}
@@ -230,11 +248,15 @@ class Trainer:
             for start in range(0, n - mb + 1, mb):
                 sub = flat[perm[start:start + mb]]
                 out = self.loss(sub)
-                total = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", torch.zeros(()))
-                self.optim.zero_grad(set_to_none=True)
+                total = (out["loss_objective"] + out["loss_bounds"] + out.get("loss_entropy", torch.zeros(()))
+                         + out["loss_critic"])  # the actor's terms and the critic's touch disjoint parameters
+                for o in optims:
+                    o.zero_grad(set_to_none=True)
                 total.backward()
-                torch.nn.utils.clip_grad_norm_(self.loss.parameters(), t.max_grad_norm)
-                self.optim.step()
+                for params, max_norm in self.clip_groups:
+                    torch.nn.utils.clip_grad_norm_(params, max_norm)
+                for o in optims:
+                    o.step()
                 for name, key in LOSS_LOGS.items():
                     logs[name].append(float(out.get(key, torch.zeros(())).detach()))
             kl = sum(logs["kl"][-max(1, n // mb):]) / max(1, n // mb)
@@ -245,11 +267,7 @@ class Trainer:
                     self.lr = min(self.lr * 1.5, t.lr_max)
                 for g in self.optim.param_groups:
                     g["lr"] = self.lr
-        out = {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
-        # the collecting policy's entropy, -E[log pi(a|s)] over the batch (the loss reports one only
-        # with the entropy bonus on, and TanhNormal has no closed form)
-        out["entropy"] = -float(flat.get(self.loss.tensor_keys.sample_log_prob).mean())
-        return out
+        return {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
 
     def periodic_eval(self, last: bool) -> dict[str, float]:
         """The ``train.eval_every`` evaluation when this iteration (or the ``last``) is due one."""

@@ -13,6 +13,10 @@ RunningNorm is VecNormV2 with the stored ``E[x^2]`` kept at or above ``E[x]^2`` 
 average with non-negative weights, so only rounding is undone), which makes ``decay=1.0``
 usable: the running mean and variance of everything seen so far, as in SB3's VecNormalize
 or rsl_rl's empirical normalization. A decay below 1 behaves as VecNormV2.
+
+At a partial reset VecNormV2 would update its statistics with every row of the reset
+tensordict, counting the envs that did not reset (whose observations the step before already
+counted) a second time; RunningNorm counts only the rows that reset.
 """
 
 from __future__ import annotations
@@ -41,6 +45,21 @@ class RunningNorm(VecNormV2):
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Support of .* for containers with non-empty batch-size")
             super().set_container(container)
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        mask = None if tensordict is None else tensordict.get("_reset", None)
+        if mask is None or self.frozen or not self.stateful or self._loc is None or bool(mask.all()):
+            return super()._reset(tensordict, tensordict_reset)
+        rows = mask.reshape(tensordict_reset.batch_size)
+        fresh = tensordict_reset.select(*self.in_keys, strict=False)[rows].clone()  # raw, before normalizing
+        self.frozen = True
+        try:
+            out = super()._reset(tensordict, tensordict_reset)
+        finally:
+            self.frozen = False
+        if fresh.numel():
+            self._stateful_update(fresh)
+        return out
 
     def _stateful_update(self, data: TensorDictBase) -> None:
         super()._stateful_update(data)
