@@ -13,7 +13,7 @@ from np_throw.deploy.config import DeployConfig
 from np_throw.ur5e import ROBOT_LOG_COLUMNS, Trajectory, read_robot_log, write_trajectory
 
 RATE = 500.0
-Q0 = np.array([0.0, -0.8, 1.6, 2.3, -math.pi / 2, math.pi])
+Q0 = np.array([0.0, -0.8, 1.6, 2.3 - math.pi, math.pi / 2, 0.0])  # the paper wrist (the default model)
 
 
 def swing(duration: float = 0.5, amp: float = 0.2) -> Trajectory:

@@ -77,7 +77,7 @@ def test_clearance_arm_into_stand_tray_into_floor_object_until_release():
     assert v.limit == "clearance" and v.time == pytest.approx(0.1) and "stand" in str(v)
     # reaching down far enough puts the tray into the floor
     low = np.array([[1.2, 0.2, 0.3]])
-    assert geom.tray_position(low)[0, 2] < 0.05
+    assert geom.tray_position(low)[0, 2] < 0.1  # the tray site within half a tray length of the floor
     tray_only = ThrowGeometry(load_env_config(None), ["tray"])
     tr = tray_only.clearance(np.array([0.0]), low)
     assert tr.distance[0] < 0 and tr.pair[0] == "tray-floor"

@@ -20,7 +20,7 @@ import torch
 
 from np_throw.checkpoint import CheckpointError
 from np_throw.config import ConfigError
-from np_throw.deploy.__main__ import kinematic_gate
+from np_throw.deploy.__main__ import kinematic_gate, planned_wrist
 from np_throw.deploy.__main__ import main as deploy
 from np_throw.envs import make_env
 from np_throw.envs.config import load_env_config
@@ -110,10 +110,16 @@ def shifted(traj, row: int, joint: int, dq: float, spike: bool = False):
     return type(traj)(time=traj.time, q=q, qd=traj.qd, qdd=traj.qdd, jerk=traj.jerk, derived=traj.derived)
 
 
+def model_of(exported: Path) -> tuple[PlanConfig, object]:
+    """The joint map and the env model the export was planned on (its summary's wrist)."""
+    wrist = planned_wrist(exported / "trajectory.csv")
+    return PlanConfig().for_wrist(wrist), load_env_config(None, [f"env.robot.wrist={wrist}"])
+
+
 @pytest.mark.parametrize("dq,spike", [(0.5, False), (1.0, True), (0.15, False)])
 def test_deploy_gate_refuses_position_jumps(exported: Path, dq: float, spike: bool) -> None:
     traj = read_trajectory(exported / "trajectory.csv")
-    plan_cfg, env = PlanConfig(), load_env_config(None)
+    plan_cfg, env = model_of(exported)
     assert kinematic_gate(traj, plan_cfg, env, 0.01) == []
     bad = kinematic_gate(shifted(traj, len(traj) // 3, 2, dq, spike), plan_cfg, env, 0.01)
     assert any(v.limit == "continuity" and "drift" not in v.where for v in bad), [str(v) for v in bad]
@@ -124,14 +130,14 @@ def test_deploy_gate_refuses_small_steps_that_add_up(exported: Path) -> None:
     q = traj.q.copy()
     q[:, 2] += 5e-5 * np.arange(len(q))  # each row within the step tolerance, 0.1 rad in all
     crept = type(traj)(time=traj.time, q=q, qd=traj.qd, qdd=traj.qdd, jerk=traj.jerk, derived=True)
-    bad = kinematic_gate(crept, PlanConfig(), load_env_config(None), 0.01)
+    bad = kinematic_gate(crept, *model_of(exported), 0.01)
     assert [v.where for v in bad if v.limit == "continuity"] == ["elbow (drift over the stream)"]
 
 
 def test_deploy_gate_checks_held_joints_and_the_accelerations_of_the_velocities(exported: Path) -> None:
     traj = read_trajectory(exported / "trajectory.npz")
     assert not traj.derived
-    plan_cfg, env = PlanConfig(), load_env_config(None)
+    plan_cfg, env = model_of(exported)
     assert kinematic_gate(traj, plan_cfg, env, None) == []
     zero_qdd = type(traj)(time=traj.time, q=traj.q, qd=traj.qd, qdd=np.zeros_like(traj.qdd), jerk=traj.jerk)
     fast = type(traj)(time=traj.time, q=traj.q, qd=traj.qd * 1.0, qdd=zero_qdd.qdd, jerk=traj.jerk)
@@ -155,7 +161,7 @@ def test_unplanned_does_not_override_a_refusal(exported: Path, tmp_path: Path, c
 def test_deploy_gate_limits_are_exact_and_the_slack_is_only_on_derived_accelerations(exported: Path) -> None:
     traj = read_trajectory(exported / "trajectory.csv")
     assert traj.derived
-    plan_cfg, env = PlanConfig(), load_env_config(None)
+    plan_cfg, env = model_of(exported)
     fast = type(traj)(time=traj.time, q=traj.q, qd=traj.qd * (3.025 / np.abs(traj.qd).max()), qdd=traj.qdd,
                       jerk=traj.jerk, derived=True)
     limits = {v.limit for v in kinematic_gate(fast, plan_cfg, env, 0.01)}
@@ -164,7 +170,7 @@ def test_deploy_gate_limits_are_exact_and_the_slack_is_only_on_derived_accelerat
 
 def test_deploy_says_the_robot_did_not_move_for_a_wrong_rate(tmp_path: Path, capsys) -> None:
     t = np.arange(250) / 250
-    q = np.tile([0.0, -0.8, 1.6, 2.3, -np.pi / 2, np.pi], (len(t), 1))
+    q = np.tile([0.0, -0.8, 1.6, 2.3 - np.pi, np.pi / 2, 0.0], (len(t), 1))
     z = np.zeros_like(q)
     csv, _ = write_trajectory(Trajectory(time=t, q=q, qd=z, qdd=z, jerk=z), tmp_path)
     assert deploy(["--trajectory", str(csv), "--dry-run", "--unplanned"]) == 1

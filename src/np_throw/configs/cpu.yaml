@@ -5,15 +5,20 @@ env:
     timestep: 0.002        # s, 500 Hz physics: half the cost of 1 kHz (evaluate at 1 kHz)
   reward:
     crossing: 300.0        # one-time bonus for entering the basket (not in the paper)
+    outcome: 200.0         # one-time grade of every throw by its error, 2 K(error; 2/m) (not in the paper)
+    live_thrown: 0.0       # no pay for flight time: long lobs are not the task
+    after_release_only: [velocity_to_target, position_error]   # the wind-up costs nothing
+    scale_penalties_by_success: false   # the smoothness penalties act from the start, at these weights:
+    joint_vel: -3.0        # per rad/s of arm speed after the release
+    joint_acc: -0.01
+    jerk: -0.001
+  task:
+    end_at_rest: true      # after the outcome, the episode runs until the arm is at rest
 train:
   num_envs: 1024           # what two cores step at a useful rate
   total_frames: 37486592   # 572 iterations of 1024 x 64 frames
   max_wall_time_s: 7200    # or two hours of training, whichever comes first
   eval_every: 40           # deterministic evaluation on 1024 fixed configurations; best.pt is the best
+  eval_timestep: 0.001     # at the evaluation's 1 kHz
   actor_hidden: [256, 256, 128]   # smaller networks: on a CPU the learner, not the physics, bounds speed
   critic_hidden: [256, 256, 128]
-  reward_schedule:         # once the policy throws: no live term, velocity-to-target only after release
-    - frames: 8388608      # iteration 128
-      set:
-        live_thrown: 0.0
-        after_release_only: [velocity_to_target]

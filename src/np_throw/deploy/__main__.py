@@ -53,6 +53,16 @@ from np_throw.ur5e import (
 EXIT_REFUSED = 1
 
 
+def planned_wrist(path: Path) -> str | None:
+    """The model wrist (``env.robot.wrist``) the plan beside ``path`` was made with, if it says."""
+    try:
+        data = json.loads((path.parent / SUMMARY_FILE).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError, OSError):
+        return None
+    wrist = data.get("robot_wrist") if isinstance(data, dict) else None
+    return wrist if isinstance(wrist, str) else None
+
+
 def seal_problem(path: Path) -> str | None:
     """Why ``path`` is not a trajectory the safety gate exported (None: it is): no summary.json
     beside it, a summary of a refused plan, or a file whose sha256 the summary does not hold."""
@@ -114,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         check_sections(args.overrides, ("deploy", "plan"), "deploy")
         cfg = load_section(DeployConfig, "deploy", args.config, args.overrides)
-        env = load_env_config(args.config)
+        wrist = planned_wrist(args.trajectory)  # a planned stream is checked on its own model's wrist
+        env = load_env_config(args.config, [] if wrist is None else [f"env.robot.wrist={wrist}"])
         plan = load_section(PlanConfig, "plan", args.config, args.overrides).for_wrist(env.robot.wrist)
         if not args.dry_run and not args.robot_ip:
             raise ValueError("--robot-ip: needed unless --dry-run")

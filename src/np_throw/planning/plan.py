@@ -171,6 +171,7 @@ class PlanResult:
             "config_hash": self.config_hash(),
             "plan_config": to_dict(self.plan_cfg),
             "sim_timestep_s": self.env_cfg.sim.timestep,
+            "robot_wrist": self.env_cfg.robot.wrist,  # the model's wrist: deploy checks the stream with it
             "candidates": {"tried": len(self.candidates), "chosen": c.index,
                            "predicted_success": sum(x.success for x in self.candidates),
                            "passed_gate": sum(x.safe for x in self.candidates)},
