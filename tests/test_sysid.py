@@ -37,7 +37,7 @@ HIDDEN = {
     "coulomb_friction": ([5.0, 5.0, 1.5], [15.0, 15.0, 4.0], 0.20),
     "viscous_friction": ([10.0, 5.0, 2.0], [40.0, 20.0, 6.0], 0.20),
     "gain_mismatch": ([0.4, 0.4, 0.4], [0.8, 0.8, 0.8], 0.20),
-    "payload_mass": ([0.8], [2.0], 0.10),
+    "payload_mass": ([0.8], [2.0], 0.20),  # the paper's wrist holds the tray 0.2 m nearer wrist_1's axis
 }
 
 

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import torch
@@ -39,12 +40,10 @@ def test_two_iterations_write_progress_and_checkpoints(tiny_run: Path) -> None:
     assert df["frames"].tolist() == [128, 256]
     assert (df["frames_per_s"] > 0).all() and df["lr"].notna().all()
     assert (tiny_run / "latest.pt").is_file() and (tiny_run / "config.yaml").is_file()
-    # the policy's entropy, estimated from 128 actions (standard error ~0.03): a tanh-squashed action
-    # in [-1, 1]^A has at most A log 2 (the uniform), the initial unit-std policy ~0.67 per joint;
-    # 0 would mean it is not measured
+    # the policy's entropy is the Gaussian's, from its std (the exploration): A (log(2 pi e) / 2 + log std)
     n_act = len(yaml.safe_load((tiny_run / "config.yaml").read_text())["env"]["robot"]["active_joints"])
-    entropy = df["entropy"]
-    assert ((entropy > 0.3 * n_act) & (entropy < math.log(2) * n_act + 0.25)).all(), entropy.tolist()
+    expect = n_act * (0.5 * math.log(2 * math.pi * math.e) + np.log(df["action_std"]))
+    assert (df["entropy"] - expect).abs().max() < 0.05, (df["entropy"].tolist(), expect.tolist())
 
 
 def test_resume_continues_without_losing_iterations(tiny_run: Path, tmp_path: Path) -> None:
@@ -192,6 +191,7 @@ def test_rescored_actions_give_a_zero_kl_before_the_update(tmp_path: Path, matmu
         td = next(iter(collector)).reshape(t.num_envs, -1)
         collector.shutdown()
         assert (td["action"].abs() > 0.9999).float().mean() > 0.5
+        trainer.gae(td)
         before = float(trainer.loss(td.reshape(-1))["kl_approx"])
         trainer.rescore(td)
         after = float(trainer.loss(td.reshape(-1))["kl_approx"])

@@ -50,6 +50,7 @@ def main(argv: list[str] | None = None) -> None:
         comp = flat["action"].abs() > args.saturated  # per action component
         sat = comp.any(-1)  # per sample
         with torch.no_grad():
+            trainer.gae(batch)  # the loss's critic term needs the value targets
             collected = batch.get(key).reshape(-1).clone()
             kl_collected = float(trainer.loss(batch.reshape(-1))["kl_approx"])
             trainer.rescore(batch)
@@ -62,8 +63,8 @@ def main(argv: list[str] | None = None) -> None:
               f" saturated (|a| > {args.saturated})")
         print(f"before any update: KL {kl_collected:.4f} (collector's log-probs), {kl_rescored:.4f} (rescored);"
               + (f" collector minus rescored on saturated actions: {float(gap.mean()):.3g} nats" if len(gap) else ""))
-        with torch.no_grad():  # how far past the saturation the pre-tanh means sit
-            loc = trainer.actor.get_dist(flat.select(*trainer.actor.in_keys)).loc.abs()
+        with torch.no_grad():  # how far past the saturation the (pre-tanh) means sit
+            loc = trainer.actor.module[0](flat.select(*trainer.actor.in_keys).clone())["loc"].abs()
         if comp.any():
             print(f"pre-tanh mean |loc| of the saturated components: median {float(loc[comp].median()):.2f},"
                   f" 99th percentile {float(loc[comp].float().quantile(0.99)):.2f}, max {float(loc[comp].max()):.2f}")
