@@ -1,12 +1,13 @@
 """Evaluate a policy: ``python -m np_throw.evaluate --checkpoint PATH --num-configs 4096 --seed S --out DIR``.
 
-The deterministic policy (the TanhNormal's deterministic action) runs one 64-step episode on
+The deterministic policy (the Gaussian's mean, clipped by the env) runs one 64-step episode on
 each of ``--num-configs`` fresh configurations from the Table I ranges of the checkpoint's
 config (``env.*`` overrides change them), or on the rows of ``--configs CSV`` (columns
 q1 q2 q3 r_t z_t mass width height mu_s mu_k, and optionally the observed *_obs fields).
-The observation normalization is frozen at its trained statistics. Writes
-``DIR/summary.json`` and ``DIR/episodes.csv`` (one row per configuration: its parameters
-and outcome) and prints a short summary.
+The observation normalization is frozen at its trained statistics; after an episode's end the
+arm brakes, as a planned stream does. Writes ``DIR/summary.json`` and ``DIR/episodes.csv`` (one
+row per configuration: its parameters, outcome and arm motion, ``np_throw.motion``: settle time
+after the release, RMS commanded jerk before and after it) and prints a short summary.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from tqdm import tqdm
 from np_throw.cli import EXPECTED_ERRORS, fail
 from np_throw.envs import make_env
 from np_throw.envs.config import EnvConfig
+from np_throw.motion import motion_summary
 from np_throw.rollout import Policy, config_init, configs_of, frozen_env, read_configs, run_episodes
 
 
@@ -65,6 +67,7 @@ def summarize(df: pd.DataFrame) -> dict[str, float]:
         "mean_release_time_s": float(released["release_time"].mean()) if len(released) else math.nan,
         "mean_release_speed": float((released["release_vel_x"] ** 2 + released["release_vel_z"] ** 2).pow(0.5).mean())
         if len(released) else math.nan,
+        **motion_summary(df),
     }
 
 
@@ -127,6 +130,11 @@ def main(argv: list[str] | None = None) -> None:
     print(f"success rate {100 * s['success_rate']:.1f} % over {s['num_configs']} configurations "
           f"(mean error {s['mean_error_m']:.3f} m, max EE speed {s['mean_max_ee_speed']:.2f} m/s, "
           f"release at {s['mean_release_time_s']:.2f} s; networks in {s['matmul_dtype']})")
+    if "median_settle_time_s" in s:
+        print(f"after the release: settle time median {s['median_settle_time_s']:.2f} s, 95th percentile "
+              f"{s['p95_settle_time_s']:.2f} s ({100 * s['settled_rate']:.1f} % at rest within the horizon); RMS jerk "
+              f"{s['median_rms_jerk_after_release']:.1f} rad/s^3 from 0.3 s after it, "
+              f"{s['median_rms_jerk_before_release']:.1f} before it (medians)")
     if args.out:
         print(f"wrote {args.out / 'summary.json'} and {args.out / 'episodes.csv'}")
 

@@ -18,7 +18,9 @@ from np_throw.checkpoint import load_module_state, read_checkpoint
 from np_throw.config import ConfigError, apply_overrides, check_sections
 from np_throw.envs import make_env, vecnorm_of
 from np_throw.envs.config import OBJECT_FIELDS, OBJECT_HEIGHT_MAX, OBJECT_MASS_MAX, TARGET_R, TARGET_Z, EnvConfig
+from np_throw.envs.scripted import brake
 from np_throw.modules import make_actor
+from np_throw.motion import arm_motion
 from np_throw.numerics import inference_dtype
 from np_throw.tables import read_table
 from np_throw.train_config import Config, config_from_dict
@@ -48,7 +50,7 @@ class Policy:
         t = self.cfg.train
         trained = self.ck.get("numerics", {}).get("chosen", t.matmul_dtype)  # "auto" runs record their pick
         dtype = self.matmul_dtype or inference_dtype(trained, t.actor_hidden, num_envs)
-        actor = make_actor(env, t.actor_hidden, t.init_log_std, matmul_dtype=dtype)
+        actor = make_actor(env, t.actor_hidden, t.init_log_std, matmul_dtype=dtype, action_dist=t.action_dist)
         self.used_dtype = dtype
         load_module_state(actor, self.ck["actor"], self.path, "actor")
         actor.eval()
@@ -83,10 +85,12 @@ def configs_of(base: Any) -> dict[str, torch.Tensor]:
 
 def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = None,
                  actions: list[torch.Tensor] | None = None) -> pd.DataFrame:
-    """One deterministic episode per env; returns its configuration and outcome per row.
+    """One deterministic episode per env over the whole horizon; returns its configuration,
+    outcome (frozen at the episode's end) and arm motion (``np_throw.motion``) per row.
 
-    ``actions``: when a list, each step's action [N, J] is appended to it and the whole
-    horizon runs (planning needs the full command), the outcome still frozen at each episode's end.
+    Once an env's episode has ended its arm brakes (``np_throw.envs.scripted.brake``) for the
+    rest of the horizon, as a planned stream does. ``actions``: when a list, each step's action
+    [N, J] (the policy's, then the braking) is appended to it (planning needs the full command).
     """
     base = env.base_env
     if init:
@@ -97,14 +101,23 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
     final: dict[str, torch.Tensor] = {}
     finished = torch.zeros(n, dtype=torch.bool)
     steps = torch.zeros(n, dtype=torch.long)
+    jerk_limit, dt = base.cfg.robot.jerk_limit, base.policy_dt
+    qd, qdd = [], [td["integrator", "x"][:, 2].cpu().double()]
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(base.cfg.task.horizon):
+            x = td["integrator", "x"]
             td = actor(td)
+            if finished.any():
+                stop = brake(x[:, 1], x[:, 2], jerk_limit).to(td["action"].dtype)
+                td["action"] = torch.where(finished[:, None].to(stop.device), stop, td["action"])
             if actions is not None:
                 actions.append(td["action"].detach().cpu().clone())
             td = env.step(td)
             nxt = td["next"]
             out = nxt.select("done", "outcome", "step_count").cpu()
+            state = nxt["integrator", "x"].cpu().double()
+            qd.append(state[:, 1])
+            qdd.append(state[:, 2])
             done = out["done"].squeeze(-1) & ~finished
             for key, val in out["outcome"].items():
                 v = val if val.shape[-1] > 1 else val.squeeze(-1)
@@ -112,8 +125,6 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
                 cur[done] = v[done]
             steps[done] = out["step_count"].squeeze(-1)[done]
             finished |= done
-            if finished.all() and actions is None:
-                break
             td = nxt
     rows = {k: v.numpy() for k, v in config.items()}
     for key, v in final.items():
@@ -122,6 +133,9 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
         else:
             rows[key] = v.numpy()
     rows["episode_steps"] = steps.numpy()
+    acc = torch.stack(qdd, 1).numpy()
+    rows.update(arm_motion(torch.stack(qd, 1).numpy(), np.diff(acc, axis=1) / dt, dt, rows["release_time"],
+                           rows["released"] > 0.5, base.cfg.task.rest_speed))
     df = pd.DataFrame(rows)
     for col in ("success", "crossed", "released", "arm_hit"):
         df[col] = df[col] > 0.5

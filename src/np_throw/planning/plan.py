@@ -115,6 +115,10 @@ class Candidate:
             "release_velocity_m_s": vel if o["released"] else None,
             "release_speed_m_s": float(math.hypot(*vel)) if o["released"] else None,
             "num_releases": int(o["num_releases"]),
+            "settle_time_s": float(o["settle_time_s"]) if o["released"] else None,  # np_throw.motion
+            "settled": bool(o["settled"]),
+            "rms_jerk_after_release": float(o["rms_jerk_after_release"]) if o["released"] else None,
+            "rms_jerk_before_release": float(o["rms_jerk_before_release"]) if o["released"] else None,
             "max_ee_speed_m_s": max(ee_cmd, ee_sim) if not math.isnan(ee_cmd) else ee_sim,
             "max_ee_speed_commanded_m_s": ee_cmd,
             "max_ee_speed_simulated_m_s": ee_sim,
@@ -334,6 +338,10 @@ def _report(result: PlanResult) -> str:
         lines.append(f"  release at {p['release_time_s']:.3f} s with {p['release_speed_m_s']:.2f} m/s "
                      f"(vx {p['release_velocity_m_s'][0]:.2f}, vz {p['release_velocity_m_s'][1]:.2f}); "
                      f"throw time {p['throw_time_s']:.3f} s")
+        lines.append(f"  after the release: at rest after {p['settle_time_s']:.2f} s"
+                     f"{'' if p['settled'] else ' (still moving at the end of the policy steps)'}; RMS jerk "
+                     f"{p['rms_jerk_after_release']:.1f} rad/s^3 from 0.3 s after it, "
+                     f"{p['rms_jerk_before_release']:.1f} before it")
     lines.append(f"  max end-effector speed {p['max_ee_speed_m_s']:.2f} m/s (commanded "
                  f"{p['max_ee_speed_commanded_m_s']:.2f}, simulated {p['max_ee_speed_simulated_m_s']:.2f}); "
                  f"min clearance {p['min_clearance_m']:.3f} m ({p['min_clearance_pair']} at "

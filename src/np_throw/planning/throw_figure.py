@@ -35,7 +35,9 @@ def plot_throw(result: Any, path: str | Path) -> Path:
         ax.set_ylabel(label)
         ax.set_xlabel("time [s]")
         if c.outcome["released"]:
-            ax.axvline(float(c.outcome["release_time"]), color="k", ls=":", lw=0.8)
+            release = float(c.outcome["release_time"])
+            ax.axvline(release, color="k", ls=":", lw=0.8, label="release")
+            ax.axvline(release + float(c.outcome["settle_time_s"]), color="g", ls="--", lw=0.8, label="at rest")
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     axes[0, 1].axhline(plan.safety.qd_limit, color="r", ls="--", lw=0.8)
