@@ -61,6 +61,9 @@ class SimConfig:
     impratio: float = 1.0  # MuJoCo friction-to-normal impedance ratio
     noslip_iterations: int = 0  # MuJoCo noslip solver passes (0: off)
     cone: str = "elliptic"  # friction cone: elliptic or pyramidal
+    solver: str = "newton"  # MuJoCo constraint solver: newton | cg | pgs
+    iterations: int = 100  # its iterations per step (MuJoCo's default)
+    tolerance: float = 1e-8  # its early-exit tolerance (MuJoCo's default)
     solref: list[float] = field(default_factory=lambda: [0.01, 1.5])  # object contacts: time constant
     # (s), damping ratio
     solimp: list[float] = field(default_factory=lambda: [0.9, 0.95, 0.001])  # object contact impedance
@@ -84,6 +87,10 @@ class SimConfig:
         check(self.integrator in ("euler", "implicit", "implicitfast", "rk4"), "env.sim.integrator",
               f"unknown integrator {self.integrator!r}")
         check(self.cone in ("elliptic", "pyramidal"), "env.sim.cone", f"unknown cone {self.cone!r}")
+        check(self.solver in ("newton", "cg", "pgs"), "env.sim.solver",
+              f"must be newton, cg or pgs, got {self.solver!r}")
+        check(self.iterations >= 1, "env.sim.iterations", f"must be >= 1, got {self.iterations}")
+        check(self.tolerance >= 0, "env.sim.tolerance", f"must be >= 0, got {self.tolerance}")
         check(self.slip_speed > 0, "env.sim.slip_speed", f"must be > 0, got {self.slip_speed}")
         check(self.switch_period > 0, "env.sim.switch_period", f"must be > 0, got {self.switch_period}")
         check(self.nthread >= 0, "env.sim.nthread", f"must be >= 0, got {self.nthread}")

@@ -87,6 +87,10 @@ def build_spec(cfg: EnvConfig, with_object: bool = True) -> mujoco.MjSpec:
     spec.option.cone = (
         mujoco.mjtCone.mjCONE_ELLIPTIC if s.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
     )
+    spec.option.solver = {"newton": mujoco.mjtSolver.mjSOL_NEWTON, "cg": mujoco.mjtSolver.mjSOL_CG,
+                          "pgs": mujoco.mjtSolver.mjSOL_PGS}[s.solver]
+    spec.option.iterations = s.iterations
+    spec.option.tolerance = s.tolerance
     spec.option.impratio = s.impratio
     spec.option.noslip_iterations = s.noslip_iterations
     world = spec.worldbody
