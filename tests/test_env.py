@@ -143,7 +143,8 @@ def record(n: int = 2, **given: torch.Tensor) -> task.StepRecord:
     zeros, no = torch.zeros(n, 2), torch.zeros(n, dtype=torch.bool)
     base = {"live": ~no, "thrown": no, "released": no, "p_obj": zeros, "v_obj": zeros, "p_target": torch.ones(n, 2),
             "qd": torch.zeros(n, 3), "qdd": torch.zeros(n, 3), "jerk": torch.zeros(n, 3), "entered": no,
-            "crossed_now": no, "cross_err": torch.zeros(n), "decided_now": no, "decided_before": no}
+            "crossed_now": no, "cross_err": torch.zeros(n), "decided_now": no, "decided_before": no,
+            "progress": torch.zeros(n)}
     return task.StepRecord(**{**base, **given})
 
 
@@ -579,3 +580,28 @@ def test_a_partial_reset_counts_only_the_envs_that_reset() -> None:
     torch.testing.assert_close(vn.loc[key], seen.mean(0), atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(vn.scale[key], seen.std(0, correction=0), atol=1e-4, rtol=1e-4)
     assert int(vn._count[key].max()) == n + 3  # rows counted
+
+
+def test_throw_progress_adds_up_to_the_start_prediction_minus_the_final_error() -> None:
+    """The per-step progress of the ballistic landing prediction telescopes: over an episode it
+    is the predicted error at the start (an object at rest drops straight down: |x - r_t|) minus
+    the outcome's error."""
+    from np_throw.envs.scripted import THROW_SEGMENTS, segment_action
+
+    env = make_env(num_envs=1, normalize=False, overrides=["env.task.end_at_rest=true"])
+    env.base_env.stage_reset(q0=torch.tensor(EnvConfig().robot.home), target=torch.tensor([3.0, 0.0]),
+                             object=torch.tensor([0.5, 0.1, 0.1, 0.6, 0.6]))
+    td = env.reset()
+    start = abs(float(env.base_env.sim.obj_pos[0, 0]) - 3.0)
+    total = 0.0
+    for k in range(64):
+        x = td["integrator", "x"]
+        td["action"] = segment_action(k, THROW_SEGMENTS, x[:, 1], x[:, 2], EnvConfig().robot.jerk_limit).float()
+        nxt = env.step(td)["next"]
+        total += float(nxt["reward_terms", "throw_progress"])
+        if nxt["done"].item():
+            break
+        td = nxt
+    assert nxt["outcome", "crossed"].item() == 1
+    assert total == pytest.approx(start - float(nxt["outcome", "error"]), abs=1e-4)
+    assert total > 0  # the throw brought the object nearer the target than dropping it

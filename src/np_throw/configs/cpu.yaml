@@ -6,6 +6,7 @@ env:
   reward:
     crossing: 300.0        # one-time bonus for entering the basket (not in the paper)
     outcome: 200.0         # one-time grade of every throw by its error, 2 K(error; 2/m) (not in the paper)
+    throw_progress: 100.0  # per m the ballistic landing point comes nearer the target, until decided
     live_thrown: 0.0       # no pay for flight time: long lobs are not the task
     after_release_only: [velocity_to_target, position_error]   # the wind-up costs nothing
     scale_penalties_by_success: false   # the smoothness penalties act from the start, at these weights:

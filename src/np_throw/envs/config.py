@@ -32,7 +32,7 @@ OBJECT_FIELDS = ("mass", "width", "height", "mu_s", "mu_k")  # the object model,
 # The reward terms of np_throw.envs.task, one weight each in RewardConfig (checked below), and the
 # ones scaled by the batch's success when reward.scale_penalties_by_success is set
 REWARD_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success", "joint_vel", "joint_acc", "jerk",
-                "crossing", "landing", "outcome")
+                "crossing", "landing", "outcome", "throw_progress")
 OBJECT_TERMS = ("live_thrown", "position_error", "velocity_to_target", "success")  # per-step terms of the
 # object's flight: with task.end_at_rest they stop once the outcome is decided
 PENALTY_TERMS = ("joint_vel", "joint_acc", "jerk")
@@ -283,6 +283,11 @@ class RewardConfig:
     outcome: float = 0.0  # not in the paper: one-time 2 K(error; outcome_kernel_a) in the step the
     # outcome is decided (the crossing, or the episode's end without one: then the closest
     # approach counts), so that every throw is graded by how far it lands from the target
+    throw_progress: float = 0.0  # not in the paper: per step, by how much the step brought the
+    # object's ballistic landing point (where it would cross its elevation if it flew from here,
+    # no drag) nearer the target (m), until the outcome is decided (then its error counts). The
+    # steps add up to the start's predicted error minus the final error: a reward linear in the
+    # error, paid when the throw is shaped, that oscillating cannot farm
     landing_kernel_a: float = 1.0  # 1/m
     outcome_kernel_a: float = 2.0  # 1/m; 2 K(0.3 m) = 0.84, 2 K(1 m) = 0.27, 2 K(2 m) = 0.04
     kernel_a: float = 4.0  # 1/m, success kernel K(r; a) = 1 / (e^{ar} + e^{-ar})

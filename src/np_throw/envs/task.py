@@ -39,6 +39,21 @@ def velocity_to_target(v_obj: torch.Tensor, p_obj: torch.Tensor, p_target: torch
     return (v_obj * d).sum(-1) / (vn * dn).clamp_min(eps) * (vn > eps)
 
 
+def ballistic_error(p_obj: torch.Tensor, v_obj: torch.Tensor, r_t: torch.Tensor, z_c: torch.Tensor,
+                    g: float = 9.81) -> torch.Tensor:
+    """|x_land - r_t| of the object's ballistic flight from (p_obj, v_obj) [N, 2] to its crossing
+    elevation z_c [N] (m); a flight that cannot reach z_c scores its apex's horizontal distance
+    from r_t plus how far the apex stays below z_c."""
+    x, z = p_obj[:, 0], p_obj[:, 1]
+    vx, vz = v_obj[:, 0], v_obj[:, 1]
+    disc = vz**2 + 2 * g * (z - z_c)
+    t_land = (vz + disc.clamp_min(0).sqrt()) / g
+    t_apex = vz.clamp_min(0) / g
+    apex_z = z + vz.clamp_min(0) ** 2 / (2 * g)
+    short = (x + vx * t_apex - r_t).abs() + (z_c - apex_z).clamp_min(0)
+    return torch.where(disc >= 0, (x + vx * t_land - r_t).abs(), short)
+
+
 def success_kernel(r: torch.Tensor, a: float) -> torch.Tensor:
     """K(r; a) = 1 / (e^{a r} + e^{-a r}), 0.5 at r = 0."""
     return 0.5 / torch.cosh(a * r)
@@ -87,6 +102,7 @@ class StepRecord:
     cross_err: torch.Tensor  # m, |x_c - r_t| once crossed, else the closest approach
     decided_now: torch.Tensor  # bool, the outcome was decided in this step
     decided_before: torch.Tensor  # bool, it was decided in an earlier step (the object's terms stop)
+    progress: torch.Tensor  # m, the step's decrease of the predicted (then final) error; 0 once decided
 
 
 def reward_terms(rec: StepRecord, cfg: RewardConfig, radius: float) -> dict[str, torch.Tensor]:
@@ -105,6 +121,7 @@ def reward_terms(rec: StepRecord, cfg: RewardConfig, radius: float) -> dict[str,
         "crossing": crossing(rec.entered, rec.cross_err, cfg.kernel_a),
         "landing": crossing(rec.crossed_now, rec.cross_err, cfg.landing_kernel_a),
         "outcome": crossing(rec.decided_now, rec.cross_err, cfg.outcome_kernel_a),
+        "throw_progress": rec.progress,
     }
     flying = (~rec.decided_before).to(dist.dtype)
     return {k: v * flying if k in OBJECT_TERMS else v for k, v in terms.items()}

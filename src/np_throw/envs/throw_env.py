@@ -129,6 +129,7 @@ class ThrowEnv(EnvBase):
         self._prev_contact = torch.ones(n, dtype=torch.bool)
         self._outcome = task.Outcome.zeros(n, f64)
         self._decided = torch.zeros(n, dtype=torch.bool)  # the episode's outcome is final
+        self._predicted = torch.zeros(n, dtype=f64)  # m, the ballistic landing error at the last step's end
         self._staged: TensorDict | None = None
         self._substeps: list[SubstepLog] | None = None
         self._make_specs()
@@ -254,9 +255,16 @@ class ThrowEnv(EnvBase):
         self._prev_xz[ids_t] = torch.from_numpy(self.sim.obj_pos[ids][:, :2].copy())
         self._prev_contact[ids_t] = True
         self._decided[ids_t] = False
+        self._predicted[ids_t] = task.ballistic_error(self._prev_xz[ids_t], torch.zeros(k, 2, dtype=torch.float64),
+                                                      target[:, 0], self._z_cross()[ids_t])
         m = torch.zeros(self.num_envs, dtype=torch.bool)
         m[ids_t] = True
         self._outcome.reset(m)
+
+    def _z_cross(self) -> torch.Tensor:
+        """The crossing elevation of each env's object [N] (m): the target's, or the highest its
+        centre can be while it touches the floor."""
+        return torch.maximum(self._target[:, 1], 0.5 * torch.hypot(self._obj_true[:, 1], self._obj_true[:, 2]))
 
     def _check_object(self, obj: torch.Tensor) -> None:
         tray = self.cfg.tray.size
@@ -296,7 +304,7 @@ class ThrowEnv(EnvBase):
         frozen = self._outcome.as_dict() if at_rest_mode and was_decided.any() else None
         if frozen is not None:
             frozen = {k: v.clone() for k, v in frozen.items()}
-        z_cross = torch.maximum(self._target[:, 1], 0.5 * torch.hypot(self._obj_true[:, 1], self._obj_true[:, 2]))
+        z_cross = self._z_cross()
         task.update_outcome(
             self._outcome, obj_xz=rec.obj_xz, obj_vxz=rec.obj_vxz, contact=rec.contact, prev_xz=self._prev_xz,
             prev_contact=self._prev_contact, ee_speed=rec.ee_speed, target=self._target,
@@ -321,6 +329,11 @@ class ThrowEnv(EnvBase):
             ended = landed | rec.robot_env_contact | timeout
         terminated = ended & ~failed
         self._decided = decided & ~failed
+        # the predicted error, or the outcome's once decided: its decrease is the step's progress
+        flight = task.ballistic_error(rec.obj_xz[:, -1], rec.obj_vxz[:, -1], self._target[:, 0], z_cross)
+        predicted = torch.where(decided, self._outcome.error.nan_to_num(posinf=1e3), flight)
+        progress = torch.where(was_decided | failed, torch.zeros_like(predicted), self._predicted - predicted)
+        self._predicted = torch.where(failed, self._predicted, predicted)
         thrown = ~rec.contact[:, -1]
         if not self.cfg.task.thrown_on_arm:
             thrown &= ~rec.arm_contact[:, -1]
@@ -329,7 +342,7 @@ class ThrowEnv(EnvBase):
             v_obj=rec.obj_vxz[:, -1], p_target=self._target, qd=last[:, 1], qdd=last[:, 2], jerk=last[:, 3],
             entered=self._outcome.success & ~was_success, crossed_now=self._outcome.crossed & ~was_crossed,
             cross_err=self._outcome.error, decided_now=decided & ~was_decided & ~failed,
-            decided_before=was_decided & at_rest_mode,
+            decided_before=was_decided & at_rest_mode, progress=progress,
         )
         terms = task.reward_terms(step, self.cfg.reward, self.cfg.task.success_radius)
         reward = task.total_reward(terms, self.cfg.reward, released=step.released)
