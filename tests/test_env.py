@@ -173,6 +173,13 @@ def test_reward_terms_match_definitions() -> None:
     torch.testing.assert_close(total, expect)
     cfg.scale_penalties_by_success = False
     assert task.total_reward(terms, cfg)[0] < total[0] - 100
+    cfg.after_decision_only = ["joint_vel", "joint_acc", "jerk"]
+    with pytest.raises(ValueError, match="decided"):
+        task.total_reward(terms, cfg)
+    gated = task.total_reward(terms, cfg, decided=torch.tensor([False, True]))
+    penalties = -(100 * terms["joint_vel"] + 0.1 * terms["joint_acc"] + 0.01 * terms["jerk"])
+    torch.testing.assert_close(gated, task.total_reward(terms, cfg, decided=torch.ones(2, dtype=torch.bool))
+                               - torch.tensor([1.0, 0.0]) * penalties)
 
 
 def test_the_outcome_term_grades_every_throw_once_and_the_flight_terms_stop_after_it() -> None:

@@ -59,4 +59,4 @@ def test_bfloat16_run_checkpoints_and_evaluates_with_its_numerics(tmp_path: Path
     assert actor.module[0].module.body.low is None
     a = evaluate(tmp_path / "latest.pt", num_configs=6, seed=2, batch=6, progress=False)
     b = evaluate(tmp_path / "latest.pt", num_configs=6, seed=2, batch=6, progress=False)
-    assert a["mean_error_m"] == pytest.approx(b["mean_error_m"], rel=1e-6)
+    assert a["mean_error_m"] == pytest.approx(b["mean_error_m"], rel=2e-3)  # rebuilt networks: last-bit differences

@@ -42,7 +42,7 @@ OBJECT_HEIGHT_MAX = 0.5  # m
 TARGET_R = (0.0, 10.0)  # m, horizontal target distance
 TARGET_Z = (0.0, 5.0)  # m, target elevation
 REWARD_SETTINGS = ("landing_kernel_a", "outcome_kernel_a", "kernel_a", "scale_penalties_by_success",
-                   "after_release_only")  # the
+                   "after_release_only", "after_decision_only")  # the
 # other fields of RewardConfig
 
 
@@ -295,14 +295,18 @@ class RewardConfig:
     after_release_only: list[str] = field(default_factory=list)  # not in the paper: terms that
     # count only once the object has left the tray (e.g. [velocity_to_target], so that moving
     # the object away from the target in a wind-up costs nothing); [] keeps the paper's reward
+    after_decision_only: list[str] = field(default_factory=list)  # not in the paper: terms that count
+    # only from the step the outcome is decided on (e.g. the smoothness penalties, so that they
+    # teach the arm to stop after the throw without holding back the search for one)
 
     def validate(self) -> RewardConfig:
         """Raise ConfigError naming the first bad field; return self."""
         check(self.kernel_a > 0, "env.reward.kernel_a", "must be > 0")
         check(self.landing_kernel_a > 0, "env.reward.landing_kernel_a", "must be > 0")
         check(self.outcome_kernel_a > 0, "env.reward.outcome_kernel_a", "must be > 0")
-        bad = [t for t in self.after_release_only if t not in REWARD_TERMS]
-        check(not bad, "env.reward.after_release_only", f"unknown reward terms {bad}; known: {list(REWARD_TERMS)}")
+        for name in ("after_release_only", "after_decision_only"):
+            bad = [t for t in getattr(self, name) if t not in REWARD_TERMS]
+            check(not bad, f"env.reward.{name}", f"unknown reward terms {bad}; known: {list(REWARD_TERMS)}")
         return self
 
     def weight(self, term: str) -> float:

@@ -127,19 +127,22 @@ def reward_terms(rec: StepRecord, cfg: RewardConfig, radius: float) -> dict[str,
     return {k: v * flying if k in OBJECT_TERMS else v for k, v in terms.items()}
 
 
-def total_reward(terms: dict[str, torch.Tensor], cfg: RewardConfig,
-                 released: torch.Tensor | None = None) -> torch.Tensor:
+def total_reward(terms: dict[str, torch.Tensor], cfg: RewardConfig, released: torch.Tensor | None = None,
+                 decided: torch.Tensor | None = None) -> torch.Tensor:
     """Weighted sum; the penalties are scaled by the batch mean of the success term, and the
-    terms in ``cfg.after_release_only`` count only where ``released`` (bool [N]) is set."""
+    terms in ``cfg.after_release_only`` count only where ``released`` (bool [N]) is set, those in
+    ``cfg.after_decision_only`` only where ``decided`` (the outcome is decided) is."""
     scale = terms["success"].mean() if cfg.scale_penalties_by_success else torch.ones(())
     total = torch.zeros_like(terms["success"])
     for name in REWARD_TERMS:  # a term missing from ``terms`` is a KeyError
         value = terms[name]
         w = cfg.weight(name)
-        if name in cfg.after_release_only:
-            if released is None:
-                raise ValueError(f"reward term {name!r} counts only after the release: pass released")
-            value = value * released.to(value.dtype)
+        for gate, flag, what in ((cfg.after_release_only, released, "released"),
+                                 (cfg.after_decision_only, decided, "decided")):
+            if name in gate:
+                if flag is None:
+                    raise ValueError(f"reward term {name!r} counts only once {what}: pass {what}")
+                value = value * flag.to(value.dtype)
         total = total + (w * scale if name in PENALTY_TERMS else w) * value
     return total
 

@@ -345,7 +345,7 @@ class ThrowEnv(EnvBase):
             decided_before=was_decided & at_rest_mode, progress=progress,
         )
         terms = task.reward_terms(step, self.cfg.reward, self.cfg.task.success_radius)
-        reward = task.total_reward(terms, self.cfg.reward, released=step.released)
+        reward = task.total_reward(terms, self.cfg.reward, released=step.released, decided=self._decided)
         on_tray = rec.contact[:, -1]
         if failed.any():
             self.num_failures += int(failed.sum())

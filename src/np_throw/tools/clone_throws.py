@@ -6,8 +6,9 @@ the search's success and its best profile ``seg<k>_j<j>``). The profiles that su
 rolled open loop through the checkpoint's env stack (observation normalization frozen at its
 statistics), recording what the policy would observe at each step and the action taken
 (the profile's normalized jerk, then the braking law). The actor's deterministic action
-``tanh(loc)`` is then fitted to those actions (mean squared error over the steps up to the end
-of each episode), while a second term keeps it at the checkpoint's own actions on
+(``tanh(loc)`` for a tanh_normal policy, the mean ``loc`` itself for a normal one, whose
+clipping would stop the gradient) is then fitted to those actions (mean squared error over the
+steps up to the end of each episode), while a second term keeps it at the checkpoint's own actions on
 ``--keep-envs`` fresh episodes of the training distribution (weight ``--keep``), so that what it
 already throws is not forgotten. Writes a checkpoint in the same format (critic, optimizer and
 normalization unchanged) that ``np_throw.evaluate`` and ``np_throw.train --resume`` take, and
@@ -90,13 +91,16 @@ def main() -> None:
     obs, act = record_demos(pol, table, args.seed)
     actor, own = record_own(pol, args.keep_envs, pol.cfg.env.task.horizon, args.seed + 1)
     head = actor.module[0].module
+    squash = torch.tanh if pol.cfg.train.action_dist == "tanh_normal" else (lambda x: x)
+
+    def action(td) -> torch.Tensor:
+        return squash(head(*inputs(td))[0])
+
     with torch.no_grad():
-        own_target = torch.tanh(head(*inputs(own))[0])
+        own_target = action(own)
 
     def losses() -> tuple[torch.Tensor, torch.Tensor]:
-        fit = (torch.tanh(head(*inputs(obs))[0]) - act).square().mean()
-        keep = (torch.tanh(head(*inputs(own))[0]) - own_target).square().mean()
-        return fit, keep
+        return (action(obs) - act).square().mean(), (action(own) - own_target).square().mean()
 
     params = list(head.body.parameters())
     opt = torch.optim.Adam(params, lr=args.lr)
