@@ -176,10 +176,17 @@ def test_reward_terms_match_definitions() -> None:
     cfg.after_decision_only = ["joint_vel", "joint_acc", "jerk"]
     with pytest.raises(ValueError, match="decided"):
         task.total_reward(terms, cfg)
+    rate = task.total_reward(terms, cfg, decided=torch.ones(2, dtype=torch.bool), success_rate=0.25)
+    cfg.scale_penalties_by_success_rate = True
+    full = task.total_reward(terms, cfg, decided=torch.ones(2, dtype=torch.bool), success_rate=1.0)
+    quarter = task.total_reward(terms, cfg, decided=torch.ones(2, dtype=torch.bool), success_rate=0.25)
+    torch.testing.assert_close(rate, full)  # without the option the rate is ignored
+    cfg.scale_penalties_by_success_rate = False
     gated = task.total_reward(terms, cfg, decided=torch.tensor([False, True]))
     penalties = -(100 * terms["joint_vel"] + 0.1 * terms["joint_acc"] + 0.01 * terms["jerk"])
     torch.testing.assert_close(gated, task.total_reward(terms, cfg, decided=torch.ones(2, dtype=torch.bool))
                                - torch.tensor([1.0, 0.0]) * penalties)
+    torch.testing.assert_close(quarter, full - 0.75 * penalties)  # penalties x the success rate
 
 
 def test_the_outcome_term_grades_every_throw_once_and_the_flight_terms_stop_after_it() -> None:
@@ -612,3 +619,15 @@ def test_throw_progress_adds_up_to_the_start_prediction_minus_the_final_error() 
     assert nxt["outcome", "crossed"].item() == 1
     assert total == pytest.approx(start - float(nxt["outcome", "error"]), abs=1e-4)
     assert total > 0  # the throw brought the object nearer the target than dropping it
+
+
+def test_the_env_keeps_the_success_rate_of_its_recent_episodes() -> None:
+    """reward.scale_penalties_by_success_rate reads it: each ended episode moves it by 1 / (4 N)."""
+    from np_throw.envs.scripted import THROW_SEGMENTS, run_profile
+
+    env = make_env(num_envs=1, normalize=False)
+    assert env.base_env.success_rate == 0.0
+    out = run_profile(env, THROW_SEGMENTS, 40, q0=torch.tensor(EnvConfig().robot.home),
+                      target=torch.tensor([2.26, 0.0]), object=torch.tensor([0.5, 0.1, 0.1, 0.6, 0.6]))
+    assert out["outcome", "success"].item() == 1
+    assert env.base_env.success_rate == pytest.approx(0.25)  # one success, weighed 1 / (4 x 1 env)

@@ -42,7 +42,7 @@ OBJECT_HEIGHT_MAX = 0.5  # m
 TARGET_R = (0.0, 10.0)  # m, horizontal target distance
 TARGET_Z = (0.0, 5.0)  # m, target elevation
 REWARD_SETTINGS = ("landing_kernel_a", "outcome_kernel_a", "kernel_a", "scale_penalties_by_success",
-                   "after_release_only", "after_decision_only")  # the
+                   "scale_penalties_by_success_rate", "after_release_only", "after_decision_only")  # the
 # other fields of RewardConfig
 
 
@@ -292,6 +292,9 @@ class RewardConfig:
     outcome_kernel_a: float = 2.0  # 1/m; 2 K(0.3 m) = 0.84, 2 K(1 m) = 0.27, 2 K(2 m) = 0.04
     kernel_a: float = 4.0  # 1/m, success kernel K(r; a) = 1 / (e^{ar} + e^{-ar})
     scale_penalties_by_success: bool = True  # penalties x batch mean of the success term
+    scale_penalties_by_success_rate: bool = False  # not in the paper (with the above false):
+    # penalties x the success rate of the recent episodes (about the last 4 x num_envs), so that
+    # they grow to full weight as the policy learns to throw instead of holding back the search
     after_release_only: list[str] = field(default_factory=list)  # not in the paper: terms that
     # count only once the object has left the tray (e.g. [velocity_to_target], so that moving
     # the object away from the target in a wind-up costs nothing); [] keeps the paper's reward

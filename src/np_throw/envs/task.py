@@ -128,11 +128,15 @@ def reward_terms(rec: StepRecord, cfg: RewardConfig, radius: float) -> dict[str,
 
 
 def total_reward(terms: dict[str, torch.Tensor], cfg: RewardConfig, released: torch.Tensor | None = None,
-                 decided: torch.Tensor | None = None) -> torch.Tensor:
+                 decided: torch.Tensor | None = None, success_rate: float = 1.0) -> torch.Tensor:
     """Weighted sum; the penalties are scaled by the batch mean of the success term, and the
     terms in ``cfg.after_release_only`` count only where ``released`` (bool [N]) is set, those in
-    ``cfg.after_decision_only`` only where ``decided`` (the outcome is decided) is."""
-    scale = terms["success"].mean() if cfg.scale_penalties_by_success else torch.ones(())
+    ``cfg.after_decision_only`` only where ``decided`` (the outcome is decided) is; with
+    ``cfg.scale_penalties_by_success_rate`` the penalties are scaled by ``success_rate`` instead."""
+    if cfg.scale_penalties_by_success:
+        scale = terms["success"].mean()
+    else:
+        scale = torch.tensor(float(success_rate) if cfg.scale_penalties_by_success_rate else 1.0)
     total = torch.zeros_like(terms["success"])
     for name in REWARD_TERMS:  # a term missing from ``terms`` is a KeyError
         value = terms[name]

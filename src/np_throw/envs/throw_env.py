@@ -130,6 +130,8 @@ class ThrowEnv(EnvBase):
         self._outcome = task.Outcome.zeros(n, f64)
         self._decided = torch.zeros(n, dtype=torch.bool)  # the episode's outcome is final
         self._predicted = torch.zeros(n, dtype=f64)  # m, the ballistic landing error at the last step's end
+        self.success_rate = 0.0  # of the recent episodes (reward.scale_penalties_by_success_rate)
+        self._counted = torch.zeros(n, dtype=torch.bool)  # the episode's end is in success_rate
         self._staged: TensorDict | None = None
         self._substeps: list[SubstepLog] | None = None
         self._make_specs()
@@ -255,6 +257,7 @@ class ThrowEnv(EnvBase):
         self._prev_xz[ids_t] = torch.from_numpy(self.sim.obj_pos[ids][:, :2].copy())
         self._prev_contact[ids_t] = True
         self._decided[ids_t] = False
+        self._counted[ids_t] = False
         self._predicted[ids_t] = task.ballistic_error(self._prev_xz[ids_t], torch.zeros(k, 2, dtype=torch.float64),
                                                       target[:, 0], self._z_cross()[ids_t])
         m = torch.zeros(self.num_envs, dtype=torch.bool)
@@ -345,7 +348,14 @@ class ThrowEnv(EnvBase):
             decided_before=was_decided & at_rest_mode, progress=progress,
         )
         terms = task.reward_terms(step, self.cfg.reward, self.cfg.task.success_radius)
-        reward = task.total_reward(terms, self.cfg.reward, released=step.released, decided=self._decided)
+        reward = task.total_reward(terms, self.cfg.reward, released=step.released, decided=self._decided,
+                                   success_rate=self.success_rate)
+        ending = (terminated | failed) & ~self._counted  # an episode stepped past its end counts once
+        self._counted |= ending
+        if ending.any():  # about the last 4 x num_envs episodes
+            w = min(1.0, int(ending.sum()) / (4 * self.num_envs))
+            rate = float(self._outcome.success[ending].double().mean())
+            self.success_rate = (1 - w) * self.success_rate + w * rate
         on_tray = rec.contact[:, -1]
         if failed.any():
             self.num_failures += int(failed.sum())
