@@ -9,8 +9,9 @@ env:
     throw_progress: 100.0  # per m the ballistic landing point comes nearer the target, until decided
     live_thrown: 0.0       # no pay for flight time: long lobs are not the task
     after_release_only: [velocity_to_target, position_error]   # the wind-up costs nothing
-    scale_penalties_by_success: false   # the smoothness penalties act from the start, at these weights:
-    joint_vel: -3.0        # per rad/s of arm speed after the release
+    scale_penalties_by_success: false   # instead of the paper's batch mean of the success kernel,
+    scale_penalties_by_success_rate: true   # the smoothness penalties x the recent success rate:
+    joint_vel: -3.0        # per rad/s of arm speed after the release (full weight once it throws)
     joint_acc: -0.01
     jerk: -0.001
   task:
