@@ -304,9 +304,8 @@ class ThrowEnv(EnvBase):
         was_crossed = self._outcome.crossed.clone()
         was_decided = self._decided.clone()
         at_rest_mode = self.cfg.task.end_at_rest
-        frozen = self._outcome.as_dict() if at_rest_mode and was_decided.any() else None
-        if frozen is not None:
-            frozen = {k: v.clone() for k, v in frozen.items()}
+        frozen = ({k: v.clone() for k, v in self._outcome.as_dict().items()}
+                  if at_rest_mode and was_decided.any() else None)
         z_cross = self._z_cross()
         task.update_outcome(
             self._outcome, obj_xz=rec.obj_xz, obj_vxz=rec.obj_vxz, contact=rec.contact, prev_xz=self._prev_xz,

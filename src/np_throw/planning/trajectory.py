@@ -13,6 +13,7 @@ import torch
 
 from np_throw.envs import JerkIntegrator, make_integrator
 from np_throw.envs.config import PLANAR_JOINTS, EnvConfig
+from np_throw.envs.scripted import brake
 from np_throw.envs.transforms import integrate
 from np_throw.planning.config import PlanConfig
 from np_throw.ur5e import Trajectory, planar_to_ur, rates_to_ur
@@ -79,7 +80,7 @@ def _brake(x: torch.Tensor, integ: JerkIntegrator, plan: PlanConfig) -> list[tor
         qd, qdd = x[:, 1], x[:, 2]
         if float(qd.abs().max()) < plan.rest_speed and float(qdd.abs().max()) < plan.rest_speed * w:
             break
-        u = (-(2 * w * qdd + w**2 * qd)).clamp(-integ.jerk_limit, integ.jerk_limit)
+        u = brake(qd, qdd, integ.jerk_limit, w) * integ.jerk_limit
         cmd = integrate(x, u, integ.dt, 1, integ.qd_limit, integ.qdd_limit, "jerk")
         out.append(cmd)
         x = cmd[:, -1, :3]
