@@ -74,3 +74,28 @@ def test_clone_fits_the_demonstrations_and_writes_an_evaluable_checkpoint(tmp_pa
     res = script("np_throw.tools.clone_throws", "--checkpoint", "checkpoints/cpu_seed0.pt", "--demos", str(demos),
                  "--out", str(out))
     assert res.returncode != 0 and "no successful demonstration" in res.stderr
+
+
+def test_training_from_demonstrations_clones_them_then_imitates_with_a_decaying_weight(tmp_path: Path) -> None:
+    demos = tmp_path / "demos.csv"
+    res = script("np_throw.tools.find_throw", "--configs", "3", "--pop", "4", "--iters", "1", "--segments", "2",
+                 "--config", "tiny", "--out", str(demos))
+    assert res.returncode == 0, res.stderr[-3000:]
+    table = pd.read_csv(demos)
+    table["search_success"] = [True, True, False]  # imitate two of them whatever the tiny search found
+    table.to_csv(demos, index=False)
+    run = tmp_path / "run"
+    res = script("np_throw.train", "--config", "tiny", "--run-dir", str(run), f"train.demos.file={demos}",
+                 "train.demos.decay_frames=200", "train.demos.batch=16", "train.total_frames=384")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "demonstrations: 2 of 3 configurations solved" in res.stdout
+    line = next(x for x in res.stdout.splitlines() if x.startswith("behaviour cloning"))
+    before, after = (float(v) for v in line.split("error ")[1].split(" (")[0].split(" -> "))
+    assert after < 0.5 * before
+    progress = pd.read_csv(run / "progress.csv")
+    assert progress["imitation_weight"].tolist() == [1.0, 1.0 - 128 / 200, 0.0]
+    assert progress["imitation_mse"].iloc[:2].notna().all() and progress["imitation_mse"].iloc[2:].isna().all()
+    assert pd.read_csv(run / "demos.csv")["search_success"].tolist() == [True, True, False]
+    res = script("np_throw.train", "--resume", "--run-dir", str(run), "train.total_frames=512")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "demonstrations: 2 of 3" in res.stdout and "behaviour cloning" not in res.stdout  # cloned once

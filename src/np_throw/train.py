@@ -41,7 +41,8 @@ from np_throw.checkpoint import (
 from np_throw.cli import EXPECTED_ERRORS, fail
 from np_throw.config import read_yaml, to_dict
 from np_throw.curriculum import Curriculum
-from np_throw.envs import make_env, vecnorm_of
+from np_throw.demos import Demonstrations, read_demos, timed_search
+from np_throw.envs import POLICY_KEYS, make_env, vecnorm_of
 from np_throw.envs.config import load_env_config
 from np_throw.evaluate import FixedConfigsEval
 from np_throw.modules import make_actor, make_critic, value_norm_of
@@ -59,9 +60,11 @@ PROGRESS_COLUMNS = [
     "iteration", "frames", "wall_time_s", "frames_per_s", "episodes", "mean_return", "mean_episode_length",
     "success_rate", "mean_error_m", "loss_objective", "loss_critic", "loss_entropy", "loss_bounds", "kl", "kl_approx",
     "entropy", "lr",
-    "action_std", "curriculum_level", "reward_stage", "collect_s", "update_s", "eval_success", "eval_error_m",
-    "eval_s",
+    "action_std", "curriculum_level", "reward_stage", "imitation_weight", "imitation_mse", "collect_s", "update_s",
+    "eval_success", "eval_error_m", "eval_s",
 ]
+DEMOS_FILE = "demos.csv"  # a run's searched demonstrations (train.demos), read again on --resume
+PRETRAIN_ROWS = 16384  # demonstration steps per behaviour-cloning step before the first batch (at most)
 
 # progress.csv column -> ThrowPPOLoss output it averages over the minibatches ("kl" is the exact KL
 # between the collecting and the current Gaussians, which drives the adaptive lr)
@@ -120,11 +123,62 @@ class Trainer:
         self.apply_curriculum()
         self.reward_stage = 0
         self.apply_reward_schedule()
+        self.demos, self.demo_search_s = self.make_demos() if t.demos.enabled else (None, 0.0)
         self.evaluator = None
         if t.eval_every > 0:
             eval_env = load_env_config(cfg.env, [] if t.eval_timestep is None else
                                        [f"env.sim.timestep={t.eval_timestep}"])
             self.evaluator = FixedConfigsEval(eval_env, t.eval_configs, t.eval_seed, self.run_dir / "eval_configs.csv")
+
+    # ------------------------------------------------------------ demonstrations
+
+    def make_demos(self) -> tuple[Demonstrations, float]:
+        """The run's demonstrations: its ``demos.csv`` (a resumed run), ``train.demos.file``, or a
+        search of ``train.demos.configs`` configurations; and the seconds a search took."""
+        d, path = self.cfg.train.demos, self.run_dir / DEMOS_FILE
+        search_s = 0.0
+        if path.is_file():
+            table = read_demos(path)
+        elif d.file is not None:
+            table = read_demos(d.file)
+        else:
+            print(f"searching demonstrations: {d.configs} configurations x {d.pop} profiles x {d.iters} "
+                  f"generations", flush=True)
+            table, search_s = timed_search(self.cfg.env, d.configs, d.pop, d.segments, d.iters, self.cfg.train.seed)
+        if not path.is_file():
+            table.to_csv(path, index=False)
+        demos = Demonstrations(self.cfg.env, table, self.cfg.train.seed)
+        print(f"demonstrations: {len(demos.table)} of {len(table)} configurations solved, {len(demos)} steps"
+              + (f" (searched in {search_s:.0f} s)" if search_s else ""), flush=True)
+        return demos, search_s
+
+    def mean_action(self, td: TensorDictBase) -> torch.Tensor:
+        """The actor's deterministic action for policy keys ``td`` (with gradients)."""
+        head = self.actor.module[0].module
+        loc = head(*[td[k].to(self.device) for k in POLICY_KEYS])[0].float()
+        return torch.tanh(loc) if self.cfg.train.action_dist == "tanh_normal" else loc
+
+    def pretrain(self) -> None:
+        """Behaviour-clone the demonstrations into the actor's mean before the first batch, with the
+        observation normalization started from their observations."""
+        d, demos = self.cfg.train.demos, self.demos
+        vn = vecnorm_of(self.env)
+        if vn is not None:
+            demos.seed_normalization(vn)
+        opt = torch.optim.Adam(self.actor.module[0].module.body.parameters(), lr=d.pretrain_lr)
+        n = len(demos)
+        with torch.no_grad():
+            first = float(demos.error(self.mean_action, vn))
+        for _ in range(d.pretrain_steps):
+            rows = None if n <= PRETRAIN_ROWS else torch.randint(n, (PRETRAIN_ROWS,))
+            err = demos.error(self.mean_action, vn, rows)
+            opt.zero_grad(set_to_none=True)
+            err.backward()
+            opt.step()
+        with torch.no_grad():
+            last = float(demos.error(self.mean_action, vn))
+        print(f"behaviour cloning: demonstration action error {first:.4f} -> {last:.4f} "
+              f"({d.pretrain_steps} steps)", flush=True)
 
     # ------------------------------------------------------------ checkpoints
 
@@ -243,6 +297,9 @@ class Trainer:
         n = flat.shape[0]
         mb = min(t.minibatch_size, n)
         logs: dict[str, list[float]] = {name: [] for name in LOSS_LOGS}
+        imitation: list[float] = []
+        weight = t.demos.weight(self.frames) if self.demos is not None else 0.0
+        vn = vecnorm_of(self.env)
         for _ in range(t.epochs):
             perm = torch.randperm(n)
             for start in range(0, n - mb + 1, mb):
@@ -250,6 +307,10 @@ class Trainer:
                 out = self.loss(sub)
                 total = (out["loss_objective"] + out["loss_bounds"] + out.get("loss_entropy", torch.zeros(()))
                          + out["loss_critic"])  # the actor's terms and the critic's touch disjoint parameters
+                if weight > 0:
+                    err = self.demos.error(self.mean_action, vn, torch.randint(len(self.demos), (t.demos.batch,)))
+                    total = total + weight * err
+                    imitation.append(float(err.detach()))
                 for o in optims:
                     o.zero_grad(set_to_none=True)
                 total.backward()
@@ -267,7 +328,10 @@ class Trainer:
                     self.lr = min(self.lr * 1.5, t.lr_max)
                 for g in self.optim.param_groups:
                     g["lr"] = self.lr
-        return {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
+        out = {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
+        out["imitation_weight"] = weight
+        out["imitation_mse"] = sum(imitation) / len(imitation) if imitation else math.nan
+        return out
 
     def periodic_eval(self, last: bool) -> dict[str, float]:
         """The ``train.eval_every`` evaluation when this iteration (or the ``last``) is due one."""
@@ -333,6 +397,10 @@ class Trainer:
         if t.max_wall_time_s is not None and self.wall >= t.max_wall_time_s:
             print(f"already trained {self.wall:.0f} s (train.max_wall_time_s {t.max_wall_time_s:.0f})")
             return
+        if self.demos is not None and self.frames == 0:
+            start = time.perf_counter()
+            self.pretrain()
+            self.wall += self.demo_search_s + time.perf_counter() - start  # both count as training time
         collector = self.collector(remaining)
         bar = tqdm(total=t.total_frames, initial=self.frames, unit="frames", dynamic_ncols=True,
                    disable=not sys.stderr.isatty() and os.environ.get("NP_THROW_PROGRESS") != "1")

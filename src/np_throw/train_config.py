@@ -53,6 +53,43 @@ def staged_reward(base: RewardConfig, schedule: list[RewardStage], frames: int) 
 
 
 @dataclass
+class DemoConfig:
+    """Demonstrations (np_throw.demos): open-loop throws searched for sampled configurations at the
+    start of a run, cloned into the actor before the first batch, then imitated alongside PPO
+    with a weight that decays to zero. The search's time counts as training time."""
+
+    configs: int = 0  # configurations to search (drawn from the env's ranges); 0 and no file: off
+    file: str | None = None  # a find_throw --configs CSV to use instead of searching
+    segments: int = 12  # profile segments of 3 policy steps each (then the braking law)
+    pop: int = 64  # candidate profiles per configuration and generation
+    iters: int = 10  # generations
+    pretrain_steps: int = 300  # full-batch Adam steps of behaviour cloning before the first batch
+    pretrain_lr: float = 1e-3
+    coef: float = 1.0  # weight of the imitation loss (mean squared action error) in each minibatch
+    decay_frames: int = 5_000_000  # ... falling linearly to 0 over this many trained frames
+    batch: int = 4096  # demonstration steps per minibatch
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the run uses demonstrations."""
+        return self.configs > 0 or self.file is not None
+
+    def validate(self) -> DemoConfig:
+        """Raise ConfigError naming the first bad field; return self."""
+        for name in ("configs", "pretrain_steps"):
+            check(getattr(self, name) >= 0, f"train.demos.{name}", f"must be >= 0, got {getattr(self, name)}")
+        for name in ("segments", "pop", "iters", "decay_frames", "batch"):
+            check(getattr(self, name) >= 1, f"train.demos.{name}", f"must be >= 1, got {getattr(self, name)}")
+        check(self.coef >= 0, "train.demos.coef", f"must be >= 0, got {self.coef}")
+        check(self.pretrain_lr > 0, "train.demos.pretrain_lr", f"must be > 0, got {self.pretrain_lr}")
+        return self
+
+    def weight(self, frames: int) -> float:
+        """The imitation loss's weight after ``frames`` trained frames."""
+        return self.coef * max(0.0, 1.0 - frames / self.decay_frames)
+
+
+@dataclass
 class TrainConfig:
     """PPO settings; the defaults are the paper's (its rl-games PPO)."""
 
@@ -114,6 +151,7 @@ class TrainConfig:
     curriculum_step: float = 0.1  # fraction of the way to the full ranges per widening
     reward_schedule: list[RewardStage] = field(default_factory=list)  # reward weights by trained
     # frames (e.g. the live term off once the policy throws); [] keeps env.reward throughout
+    demos: DemoConfig = field(default_factory=DemoConfig)  # demonstrations to start from (off by default)
 
     def validate(self) -> TrainConfig:
         """Raise ConfigError naming the first bad field; return self."""
@@ -157,6 +195,7 @@ class TrainConfig:
         check(self.entropy_coef >= 0, "train.entropy_coef", f"must be >= 0, got {self.entropy_coef}")
         check(self.lr_min <= self.lr <= self.lr_max, "train.lr",
               f"must be within [lr_min, lr_max] = [{self.lr_min}, {self.lr_max}], got {self.lr}")
+        self.demos.validate()
         check(self.curriculum_threshold <= 1, "train.curriculum_threshold",
               f"must be <= 1 (a success rate), got {self.curriculum_threshold}")
         return self

@@ -22,12 +22,13 @@ from pathlib import Path
 
 import pandas as pd
 import torch
+from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from np_throw.cli import run_main
+from np_throw.demos import read_demos, record
 from np_throw.envs import POLICY_KEYS
-from np_throw.envs.scripted import BRAKE_STEPS, SEGMENT_STEPS, run_profile
-from np_throw.rollout import Policy, config_init, read_configs
+from np_throw.rollout import Policy
 
 
 def inputs(td) -> list[torch.Tensor]:
@@ -35,27 +36,11 @@ def inputs(td) -> list[torch.Tensor]:
     return [td[k] for k in POLICY_KEYS]
 
 
-def demo_profiles(table: pd.DataFrame) -> torch.Tensor:
-    """The profiles [M, S, J] of a find_throw per-configuration CSV."""
-    cols = [c for c in table.columns if c.startswith("seg")]
-    if not cols:
-        raise ValueError("the demos CSV has no seg<k>_j<j> columns (write it with find_throw.py --configs)")
-    segs = sorted({int(c[3:].split("_")[0]) for c in cols})
-    joints = sorted({int(c.split("_j")[1]) for c in cols})
-    return torch.tensor(table[[f"seg{k}_j{j}" for k in segs for j in joints]].to_numpy(),
-                        dtype=torch.float32).view(len(table), len(segs), len(joints))
-
-
-def record_demos(pol: Policy, table: pd.DataFrame, seed: int) -> tuple[torch.Tensor, torch.Tensor]:
+def record_demos(pol: Policy, table: pd.DataFrame, seed: int) -> tuple[TensorDictBase, torch.Tensor]:
     """(observations [K, D] as the actor reads them, actions [K, J]) of the demos' live steps."""
     env, _ = pol.make_env(len(table), seed)
-    segments = demo_profiles(table)
-    record: list = []
-    run_profile(env, segments, segments.shape[1] * SEGMENT_STEPS + BRAKE_STEPS, record=record,
-                record_keys=[*POLICY_KEYS, "action"], **config_init(table))
-    steps = torch.stack(record, dim=1)  # [M, T]
-    alive = steps["alive"]
-    return steps[alive].select(*POLICY_KEYS), steps[alive]["action"]
+    steps = record(env, table, list(POLICY_KEYS))
+    return steps.select(*POLICY_KEYS), steps["action"]
 
 
 def record_own(pol: Policy, n: int, steps: int, seed: int):
@@ -81,9 +66,10 @@ def main() -> None:
     args = ap.parse_args()
     if args.epochs < 1 or args.lr <= 0 or args.keep < 0 or args.keep_envs < 1:
         raise SystemExit("--epochs and --keep-envs must be >= 1, --lr > 0, --keep >= 0")
-    table = read_configs(Path(args.demos))
-    if "search_success" not in table.columns:
-        raise SystemExit(f"{args.demos}: no search_success column (write it with find_throw.py --configs)")
+    try:
+        table = read_demos(args.demos)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
     table = table[table["search_success"].astype(bool)].reset_index(drop=True)
     if table.empty:
         raise SystemExit(f"{args.demos}: no successful demonstration to clone")

@@ -29,7 +29,6 @@ The best profile so far is kept in every generation.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
@@ -37,57 +36,12 @@ import torch
 from torchrl.envs import TransformedEnv
 
 from np_throw.cli import run_main
+from np_throw.demos import SPEED_LIMIT, SPEED_PENALTY, cem, sample_configs, search
 from np_throw.envs import make_env
-from np_throw.envs.config import OBJECT_FIELDS, load_env_config
-from np_throw.envs.sampling import sample_joints, sample_objects, sample_targets
+from np_throw.envs.config import load_env_config
 from np_throw.envs.scripted import BRAKE_STEPS, SEGMENT_STEPS, run_profile
-from np_throw.rollout import config_init
 
 UNCLEAN_PENALTY = 1.5  # m, for a throw that hops or leaves the tray downwards
-SPEED_LIMIT = 5.0  # m/s, end-effector speed above which a throw is penalized
-SPEED_PENALTY = 2.0  # m per m/s above SPEED_LIMIT
-MISS_ERROR = 5.0  # m, the per-configuration error of a throw that never crosses
-INIT_STD = 0.7  # initial CEM std of the normalized jerk per segment
-MIN_STD = 0.05  # added to the elite std so that the search does not collapse
-
-# score_fn: [N, S, J] profiles -> (score [N], extras {name: [N]})
-ScoreFn = Callable[[torch.Tensor], tuple[torch.Tensor, dict[str, torch.Tensor]]]
-
-
-def cem(score_fn: ScoreFn, blocks: int, pop: int, segments: int, iters: int, gen: torch.Generator,
-        joints: int = 3, label: Callable[[torch.Tensor, dict[str, torch.Tensor]], str] | None = None,
-        ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
-    """``blocks`` independent cross-entropy searches of ``pop`` profiles each, scored together.
-
-    Returns the best profile [B, S, J], its score [B] and its extras {name: [B]}; ``label``
-    formats a progress line from the best scores and extras after each generation."""
-    mean = torch.zeros(blocks, segments, joints)
-    std = torch.full((blocks, segments, joints), INIT_STD)
-    n_elite = max(2, pop // 8)
-    best = torch.zeros(blocks, segments, joints)
-    best_score = torch.full((blocks,), -float("inf"))
-    best_extra: dict[str, torch.Tensor] = {}
-    rows = torch.arange(blocks)
-    for it in range(iters):
-        cand = (mean[:, None] + std[:, None] * torch.randn(blocks, pop, segments, joints, generator=gen)).clamp(-1, 1)
-        if it > 0:
-            cand[:, 0] = best
-        score, extra = score_fn(cand.reshape(blocks * pop, segments, joints))
-        score = score.view(blocks, pop)
-        elite = score.topk(n_elite, dim=1).indices
-        chosen = cand[rows[:, None], elite]
-        mean, std = chosen.mean(1), chosen.std(1) + MIN_STD
-        i = score.argmax(1)
-        top = score[rows, i]
-        better = top > best_score
-        best[better] = cand[rows, i][better]
-        best_score = torch.where(better, top, best_score)
-        for k, v in extra.items():
-            v = v.view(blocks, pop)[rows, i]
-            best_extra[k] = torch.where(better, v, best_extra[k]) if k in best_extra else v
-        if label is not None:
-            print(f"iter {it}: {label(best_score, best_extra)}", flush=True)
-    return best, best_score, best_extra
 
 
 def crossing_distance(env: TransformedEnv, segments: torch.Tensor,
@@ -112,53 +66,14 @@ def crossing_distance(env: TransformedEnv, segments: torch.Tensor,
     return score, {"x": x}
 
 
-def sample_configs(overrides: list[str], n: int, seed: int) -> pd.DataFrame:
-    """N configurations (the evaluate CSV columns) from the env's sampling ranges."""
-    cfg = load_env_config(None, overrides)
-    gen = torch.Generator().manual_seed(seed)
-    q = sample_joints(cfg, n, gen)
-    target = sample_targets(cfg, n, gen)
-    obj = sample_objects(cfg, n, gen)
-    return pd.DataFrame({"q1": q[:, 0], "q2": q[:, 1], "q3": q[:, 2], "r_t": target[:, 0], "z_t": target[:, 1],
-                         **{f: obj[f] for f in OBJECT_FIELDS}})
-
-
-def config_errors(env: TransformedEnv, segments: torch.Tensor, table: pd.DataFrame,
-                  pop: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """(score, extras) of [M * pop, S, J] profiles, block m thrown in configuration m."""
-    rep = {k: v.repeat_interleave(pop, 0) for k, v in config_init(table).items()}
-    out = run_profile(env, segments, segments.shape[1] * SEGMENT_STEPS + BRAKE_STEPS, **rep)
-    o = out["outcome"]
-    crossed = (o["crossed"].squeeze(-1) > 0) & ~out["ended_early"]
-    err = torch.where(crossed, o["error"].squeeze(-1), torch.full_like(o["error"].squeeze(-1), MISS_ERROR))
-    speed = o["max_ee_speed"].squeeze(-1)
-    score = -err - SPEED_PENALTY * (speed - SPEED_LIMIT).clamp_min(0)
-    success = (o["success"].squeeze(-1) > 0) & crossed
-    return score, {"error": err, "success": success.float(), "cross_x": o["cross_x"].squeeze(-1),
-                   "max_ee_speed": speed}
-
-
 def search_configs(args: argparse.Namespace, gen: torch.Generator) -> None:
     """Per-configuration mode: search each sampled configuration, write the CSV, print bands."""
     if args.out is None:
         raise SystemExit("--configs needs --out (the CSV of configurations and results)")
-    table = sample_configs(args.overrides, args.configs, args.seed)
-    m = len(table)
     overrides = list(args.overrides) + ([] if args.timestep is None else [f"env.sim.timestep={args.timestep}"])
-    env = make_env(num_envs=m * args.pop, normalize=False, overrides=overrides)
-
-    def label(score: torch.Tensor, extra: dict[str, torch.Tensor]) -> str:
-        return (f"solved {int(extra['success'].sum())}/{m}, median best error "
-                f"{float(extra['error'].median()):.2f} m")
-
-    best, _, extra = cem(lambda s: config_errors(env, s, table, args.pop), m, args.pop, args.segments,
-                         args.iters, gen, label=label)
-    for k, v in extra.items():
-        table[f"search_{k}"] = v.numpy()
-    for k in range(args.segments):  # the best profile: normalized jerk of segment k, joint j
-        for j in range(best.shape[2]):
-            table[f"seg{k}_j{j}"] = best[:, k, j].numpy()
-    table["search_success"] = table["search_success"] > 0
+    cfg = load_env_config(args.config, overrides)
+    table = search(cfg, sample_configs(cfg, args.configs, args.seed), args.pop, args.segments, args.iters, gen)
+    m = len(table)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     table.to_csv(out, index=False)
@@ -182,6 +97,8 @@ def main() -> None:
     p.add_argument("--allow-unclean", action="store_true", help="no penalty for hops or downward releases")
     p.add_argument("--timestep", type=float, default=None, help="physics step (default: the config's)")
     p.add_argument("--configs", type=int, default=None, help="per-configuration mode: this many sampled configs")
+    p.add_argument("--config", default=None,
+                   help="per-configuration mode: the env of this run config (e.g. cpu; default the paper's)")
     p.add_argument("--out", default=None, help="per-configuration mode: CSV to write")
     p.add_argument("overrides", nargs="*", help="env overrides (per-configuration mode), e.g. target.r=[2.5,3.5]")
     args = p.parse_args()
