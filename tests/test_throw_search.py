@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_cem_blocks_search_independently() -> None:
-    from np_throw.tools import find_throw as ft
+    from np_throw import demos as ft
 
     goals = torch.tensor([[0.5, -0.5], [-0.8, 0.2], [0.0, 0.9]])  # one optimum per block, segments x joints = 1 x 2
 
@@ -33,6 +33,21 @@ def test_cem_blocks_search_independently() -> None:
     assert torch.allclose(extra["err"], -best_score)
 
 
+def test_cem_starts_from_the_shared_initial_profile() -> None:
+    from np_throw.demos import cem
+
+    goal = torch.tensor([[0.6, -0.6]])
+
+    def score(p: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        return -(p[:, 0] - goal).norm(dim=-1), {}
+
+    gen = torch.Generator().manual_seed(0)
+    warm, warm_score, _ = cem(score, blocks=2, pop=8, segments=1, iters=1, gen=gen, joints=2, init=goal, init_std=0.01)
+    cold, cold_score, _ = cem(score, blocks=2, pop=8, segments=1, iters=1, gen=gen, joints=2, init_std=0.01)
+    assert torch.allclose(warm[:, 0], goal.expand(2, 2), atol=0.05)
+    assert (warm_score > -0.05).all() and (cold_score < -0.7).all()
+
+
 def script(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=600)
 
@@ -40,9 +55,10 @@ def script(*args: str) -> subprocess.CompletedProcess:
 def test_per_configuration_mode_writes_an_evaluate_csv(tmp_path: Path) -> None:
     out = tmp_path / "reach.csv"
     res = script("np_throw.tools.find_throw", "--configs", "3", "--pop", "4", "--iters", "2", "--segments", "2",
-                 "--timestep", "0.002", "--out", str(out), "env.target.r=[2.5,3.5]")
+                 "--timestep", "0.002", "--warm-pop", "4", "--warm-iters", "1", "--out", str(out),
+                 "env.target.r=[2.5,3.5]")
     assert res.returncode == 0, res.stderr[-3000:]
-    assert "of 3 configurations" in res.stdout
+    assert "of 3 configurations" in res.stdout and "shared start: [[" in res.stdout
     table = read_configs(out)
     assert len(table) == 3 and table["r_t"].between(2.5, 3.5).all()
     assert {"search_error", "search_success", "search_cross_x", "search_max_ee_speed"} <= set(table.columns)

@@ -39,14 +39,16 @@ ScoreFn = Callable[[torch.Tensor], tuple[torch.Tensor, dict[str, torch.Tensor]]]
 
 def cem(score_fn: ScoreFn, blocks: int, pop: int, segments: int, iters: int, gen: torch.Generator,
         joints: int = 3, label: Callable[[torch.Tensor, dict[str, torch.Tensor]], str] | None = None,
+        init: torch.Tensor | None = None, init_std: float = INIT_STD,
         ) -> tuple[torch.Tensor, torch.Tensor, dict[str, torch.Tensor]]:
     """``blocks`` independent cross-entropy searches of ``pop`` profiles each, scored together;
-    the best profile so far is kept in every generation.
+    the best profile so far is kept in every generation. They start from the mean ``init``
+    ([S, J], shared; None: zeros) with std ``init_std``.
 
     Returns the best profile [B, S, J], its score [B] and its extras {name: [B]}; ``label``
     formats a progress line from the best scores and extras after each generation."""
-    mean = torch.zeros(blocks, segments, joints)
-    std = torch.full((blocks, segments, joints), INIT_STD)
+    mean = torch.zeros(blocks, segments, joints) if init is None else init.expand(blocks, segments, joints).clone()
+    std = torch.full((blocks, segments, joints), init_std)
     n_elite = max(2, pop // 8)
     best = torch.zeros(blocks, segments, joints)
     best_score = torch.full((blocks,), -float("inf"))
@@ -100,10 +102,11 @@ def config_errors(env: TransformedEnv, segments: torch.Tensor, table: pd.DataFra
 
 
 def search(cfg: EnvConfig, table: pd.DataFrame, pop: int, segments: int, iters: int, gen: torch.Generator,
-           verbose: bool = True) -> pd.DataFrame:
+           verbose: bool = True, init: torch.Tensor | None = None, init_std: float = INIT_STD) -> pd.DataFrame:
     """``table`` with the search's results (``search_error``, ``search_success``,
     ``search_cross_x``, ``search_max_ee_speed``) and best profile (``seg<k>_j<j>``: segment k's
-    normalized jerk of joint j) for each of its configurations, all searched in one env."""
+    normalized jerk of joint j) for each of its configurations, all searched in one env
+    (from ``init`` and ``init_std``, as ``cem``)."""
     m = len(table)
     env = make_env(cfg, num_envs=m * pop, normalize=False)
 
@@ -112,7 +115,7 @@ def search(cfg: EnvConfig, table: pd.DataFrame, pop: int, segments: int, iters: 
                 f"{float(extra['error'].median()):.2f} m")
 
     best, _, extra = cem(lambda s: config_errors(env, s, table, pop), m, pop, segments, iters, gen,
-                         label=label if verbose else None)
+                         label=label if verbose else None, init=init, init_std=init_std)
     table = table.copy()
     for k, v in extra.items():
         table[f"search_{k}"] = v.numpy()
@@ -121,6 +124,17 @@ def search(cfg: EnvConfig, table: pd.DataFrame, pop: int, segments: int, iters: 
             table[f"seg{k}_j{j}"] = best[:, k, j].numpy()
     table["search_success"] = table["search_success"] > 0
     return table
+
+
+def far_throw(cfg: EnvConfig, pop: int, segments: int, iters: int, gen: torch.Generator) -> torch.Tensor:
+    """A profile [S, J] that throws from the centre of the start range towards the farthest
+    target at mid elevation (one search of ``pop`` profiles x ``iters`` generations): the shared
+    start of per-configuration searches, so that their throws are variations of one swing."""
+    table = sample_configs(cfg, 1, int(torch.randint(2**31, (1,), generator=gen)))
+    q1, q3 = cfg.init.center
+    table[["q1", "q2", "q3"]] = [q1, -(q1 + q3), q3]
+    table["r_t"], table["z_t"] = max(cfg.target.r), sum(cfg.target.z) / 2
+    return search(cfg, table, pop, segments, iters, gen, verbose=False).pipe(demo_profiles)[0]
 
 
 def demo_profiles(table: pd.DataFrame) -> torch.Tensor:
@@ -149,8 +163,12 @@ class Demonstrations:
     """The successful demonstrations of a run, as raw (unnormalized) observations and actions,
     and the imitation loss on them under the run's current observation normalization."""
 
-    def __init__(self, cfg: EnvConfig, table: pd.DataFrame, seed: int):
-        self.table = table[table["search_success"].astype(bool)].reset_index(drop=True)
+    def __init__(self, cfg: EnvConfig, table: pd.DataFrame, seed: int, max_error: float | None = None):
+        """Keep the rows the search solved (or, with ``max_error``, also those within it of the target)."""
+        keep = table["search_success"].astype(bool)
+        if max_error is not None:
+            keep |= table["search_error"] <= max_error
+        self.table = table[keep].reset_index(drop=True)
         if self.table.empty:
             raise ValueError("no successful demonstration to imitate (search more configurations or iterations)")
         env = make_env(cfg, num_envs=len(self.table), seed=seed, normalize=False)
@@ -189,10 +207,16 @@ def read_demos(path: str | Path) -> pd.DataFrame:
     return table
 
 
-def timed_search(cfg: EnvConfig, n: int, pop: int, segments: int, iters: int,
-                 seed: int) -> tuple[pd.DataFrame, float]:
+def timed_search(cfg: EnvConfig, n: int, pop: int, segments: int, iters: int, seed: int,
+                 warm_pop: int = 0, warm_iters: int = 12, warm_std: float = 0.3) -> tuple[pd.DataFrame, float]:
     """The searched table of ``n`` configurations drawn with ``seed`` from ``cfg``'s ranges, and
-    the seconds the search took."""
+    the seconds the search took. With ``warm_pop`` > 0 every configuration's search starts
+    from one ``far_throw`` (``warm_pop`` x ``warm_iters``) with std ``warm_std``."""
     start = time.perf_counter()
-    table = search(cfg, sample_configs(cfg, n, seed), pop, segments, iters, torch.Generator().manual_seed(seed))
+    gen = torch.Generator().manual_seed(seed)
+    init = far_throw(cfg, warm_pop, segments, warm_iters, gen) if warm_pop > 0 else None
+    if init is not None:
+        print(f"shared start: {[[round(float(v), 2) for v in row] for row in init]}", flush=True)
+    table = search(cfg, sample_configs(cfg, n, seed), pop, segments, iters, gen, init=init,
+                   init_std=INIT_STD if init is None else warm_std)
     return table, time.perf_counter() - start

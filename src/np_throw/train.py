@@ -144,11 +144,13 @@ class Trainer:
         else:
             print(f"searching demonstrations: {d.configs} configurations x {d.pop} profiles x {d.iters} "
                   f"generations", flush=True)
-            table, search_s = timed_search(self.cfg.env, d.configs, d.pop, d.segments, d.iters, self.cfg.train.seed)
+            table, search_s = timed_search(self.cfg.env, d.configs, d.pop, d.segments, d.iters, self.cfg.train.seed,
+                                           d.warm_pop, d.warm_iters, d.warm_std)
         if not path.is_file():
             table.to_csv(path, index=False)
-        demos = Demonstrations(self.cfg.env, table, self.cfg.train.seed)
-        print(f"demonstrations: {len(demos.table)} of {len(table)} configurations solved, {len(demos)} steps"
+        demos = Demonstrations(self.cfg.env, table, self.cfg.train.seed, d.max_error)
+        print(f"demonstrations: {len(demos.table)} of {len(table)} configurations solved"
+              + ("" if d.max_error is None else f" or within {d.max_error} m") + f", {len(demos)} steps"
               + (f" (searched in {search_s:.0f} s)" if search_s else ""), flush=True)
         return demos, search_s
 

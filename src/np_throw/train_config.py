@@ -63,6 +63,10 @@ class DemoConfig:
     segments: int = 12  # profile segments of 3 policy steps each (then the braking law)
     pop: int = 64  # candidate profiles per configuration and generation
     iters: int = 10  # generations
+    warm_pop: int = 0  # > 0: every search starts from one far throw searched first with this population
+    warm_iters: int = 12  # ... and this many generations
+    warm_std: float = 0.3  # ... and the per-configuration searches' std around it
+    max_error: float | None = None  # imitate the solved throws and those within this of the target (m)
     pretrain_steps: int = 300  # full-batch Adam steps of behaviour cloning before the first batch
     pretrain_lr: float = 1e-3
     coef: float = 1.0  # weight of the imitation loss (mean squared action error) in each minibatch
@@ -76,12 +80,15 @@ class DemoConfig:
 
     def validate(self) -> DemoConfig:
         """Raise ConfigError naming the first bad field; return self."""
-        for name in ("configs", "pretrain_steps"):
+        for name in ("configs", "pretrain_steps", "warm_pop"):
             check(getattr(self, name) >= 0, f"train.demos.{name}", f"must be >= 0, got {getattr(self, name)}")
-        for name in ("segments", "pop", "iters", "decay_frames", "batch"):
+        for name in ("segments", "pop", "iters", "warm_iters", "decay_frames", "batch"):
             check(getattr(self, name) >= 1, f"train.demos.{name}", f"must be >= 1, got {getattr(self, name)}")
         check(self.coef >= 0, "train.demos.coef", f"must be >= 0, got {self.coef}")
         check(self.pretrain_lr > 0, "train.demos.pretrain_lr", f"must be > 0, got {self.pretrain_lr}")
+        check(self.max_error is None or self.max_error > 0, "train.demos.max_error",
+              f"must be > 0 or null, got {self.max_error}")
+        check(self.warm_std > 0, "train.demos.warm_std", f"must be > 0, got {self.warm_std}")
         return self
 
     def weight(self, frames: int) -> float:

@@ -13,8 +13,10 @@ form found ``THROW_SEGMENTS``; the second is a reach check (how far the simulate
 throw at all from a given start).
 
 Per-configuration mode (``--configs N``): N configurations drawn from the env's sampling
-ranges (Table I; ``env.key=value`` overrides narrow them, e.g. to far targets), one search
-each, all in one batched env (N x pop simulations). Each minimizes the crossing error
+ranges (``--config``'s env, default the paper's Table I; ``env.key=value`` overrides narrow
+them, e.g. to far targets), one search each, all in one batched env (N x pop simulations;
+``np_throw.demos.search``); with ``--warm-pop`` all of them start from one far throw searched
+first. Each minimizes the crossing error
 |x_c - r_t| (5 m for a throw that never crosses its elevation or ends early; hops allowed),
 plus the same end-effector speed penalty, and counts as a success as the env judges one.
 Writes ``--out`` (a CSV that ``np_throw.evaluate --configs`` reads: the configuration
@@ -36,7 +38,7 @@ import torch
 from torchrl.envs import TransformedEnv
 
 from np_throw.cli import run_main
-from np_throw.demos import SPEED_LIMIT, SPEED_PENALTY, cem, sample_configs, search
+from np_throw.demos import SPEED_LIMIT, SPEED_PENALTY, cem, timed_search
 from np_throw.envs import make_env
 from np_throw.envs.config import load_env_config
 from np_throw.envs.scripted import BRAKE_STEPS, SEGMENT_STEPS, run_profile
@@ -66,13 +68,14 @@ def crossing_distance(env: TransformedEnv, segments: torch.Tensor,
     return score, {"x": x}
 
 
-def search_configs(args: argparse.Namespace, gen: torch.Generator) -> None:
+def search_configs(args: argparse.Namespace) -> None:
     """Per-configuration mode: search each sampled configuration, write the CSV, print bands."""
     if args.out is None:
         raise SystemExit("--configs needs --out (the CSV of configurations and results)")
     overrides = list(args.overrides) + ([] if args.timestep is None else [f"env.sim.timestep={args.timestep}"])
     cfg = load_env_config(args.config, overrides)
-    table = search(cfg, sample_configs(cfg, args.configs, args.seed), args.pop, args.segments, args.iters, gen)
+    table, seconds = timed_search(cfg, args.configs, args.pop, args.segments, args.iters, args.seed,
+                                  args.warm_pop, args.warm_iters, args.warm_std)
     m = len(table)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -80,7 +83,7 @@ def search_configs(args: argparse.Namespace, gen: torch.Generator) -> None:
     bands = pd.cut(table["r_t"], [0.0, 2.0, 2.5, 3.0, 3.5, float("inf")])
     print(table.groupby(bands, observed=True)["search_success"].agg(["mean", "size"]).rename(
         columns={"mean": "solved", "size": "configs"}).to_string())
-    print(f"solved {table['search_success'].mean():.1%} of {m} configurations; wrote {out}")
+    print(f"solved {table['search_success'].mean():.1%} of {m} configurations in {seconds:.0f} s; wrote {out}")
 
 
 def main() -> None:
@@ -100,17 +103,21 @@ def main() -> None:
     p.add_argument("--config", default=None,
                    help="per-configuration mode: the env of this run config (e.g. cpu; default the paper's)")
     p.add_argument("--out", default=None, help="per-configuration mode: CSV to write")
+    p.add_argument("--warm-pop", type=int, default=0,
+                   help="per-configuration mode: start every search from one far throw searched with this population")
+    p.add_argument("--warm-iters", type=int, default=12, help="... and this many generations")
+    p.add_argument("--warm-std", type=float, default=0.3, help="... and this std around it")
     p.add_argument("overrides", nargs="*", help="env overrides (per-configuration mode), e.g. target.r=[2.5,3.5]")
     args = p.parse_args()
     for name in ("iters", "pop", "segments"):
         if getattr(args, name) < 1:
             raise SystemExit(f"--{name} must be >= 1")
-    g = torch.Generator().manual_seed(args.seed)
     if args.configs is not None:
         if args.configs < 1:
             raise SystemExit("--configs must be >= 1")
-        search_configs(args, g)
+        search_configs(args)
         return
+    g = torch.Generator().manual_seed(args.seed)
     if args.overrides:
         raise SystemExit("env overrides need --configs")
     env = make_env(num_envs=args.pop, normalize=False,
