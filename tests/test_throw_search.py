@@ -99,6 +99,7 @@ def test_training_from_demonstrations_clones_them_then_imitates_with_a_decaying_
     assert res.returncode == 0, res.stderr[-3000:]
     table = pd.read_csv(demos)
     table["search_success"] = [True, True, False]  # imitate two of them whatever the tiny search found
+    table.loc[2, "search_error"] = 1.0  # and not the third (a near miss, within train.demos.max_error, would be)
     table.to_csv(demos, index=False)
     run = tmp_path / "run"
     res = script("np_throw.train", "--config", "tiny", "--run-dir", str(run), f"train.demos.file={demos}",

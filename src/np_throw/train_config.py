@@ -61,12 +61,13 @@ class DemoConfig:
     configs: int = 0  # configurations to search (drawn from the env's ranges); 0 and no file: off
     file: str | None = None  # a find_throw --configs CSV to use instead of searching
     segments: int = 12  # profile segments of 3 policy steps each (then the braking law)
-    pop: int = 64  # candidate profiles per configuration and generation
-    iters: int = 10  # generations
-    warm_pop: int = 0  # > 0: every search starts from one far throw searched first with this population
+    pop: int = 32  # candidate profiles per configuration and generation
+    iters: int = 6  # generations
+    warm_pop: int = 512  # > 0: every search starts from one far throw searched first with this population
     warm_iters: int = 12  # ... and this many generations
     warm_std: float = 0.3  # ... and the per-configuration searches' std around it
-    max_error: float | None = None  # imitate the solved throws and those within this of the target (m)
+    max_error: float | None = 0.3  # imitate the solved throws and those within this of the target (m);
+    # null: only the solved ones
     pretrain_steps: int = 300  # full-batch Adam steps of behaviour cloning before the first batch
     pretrain_lr: float = 1e-3
     coef: float = 1.0  # weight of the imitation loss (mean squared action error) in each minibatch
