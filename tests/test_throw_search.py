@@ -68,12 +68,17 @@ def test_per_configuration_mode_writes_an_evaluate_csv(tmp_path: Path) -> None:
     assert pd.api.types.is_bool_dtype(table["search_success"])
 
 
+def tiny_search(out: Path, configs: int, *args: str) -> pd.DataFrame:
+    """A one-generation search of 4 two-segment profiles per configuration, written to ``out``."""
+    res = script("np_throw.tools.find_throw", "--configs", str(configs), "--pop", "4", "--iters", "1",
+                 "--segments", "2", *args, "--out", str(out))
+    assert res.returncode == 0, res.stderr[-3000:]
+    return pd.read_csv(out)
+
+
 def test_clone_fits_the_demonstrations_and_writes_an_evaluable_checkpoint(tmp_path: Path) -> None:
     demos = tmp_path / "demos.csv"
-    res = script("np_throw.tools.find_throw", "--configs", "2", "--pop", "4", "--iters", "1", "--segments", "2",
-                 "--timestep", "0.002", "--out", str(demos))
-    assert res.returncode == 0, res.stderr[-3000:]
-    table = pd.read_csv(demos)
+    table = tiny_search(demos, 2, "--timestep", "0.002")
     table["search_success"] = True  # clone them whatever the tiny search found
     table.to_csv(demos, index=False)
     out = tmp_path / "cloned.pt"
@@ -94,10 +99,7 @@ def test_clone_fits_the_demonstrations_and_writes_an_evaluable_checkpoint(tmp_pa
 
 def test_training_from_demonstrations_clones_them_then_imitates_with_a_decaying_weight(tmp_path: Path) -> None:
     demos = tmp_path / "demos.csv"
-    res = script("np_throw.tools.find_throw", "--configs", "3", "--pop", "4", "--iters", "1", "--segments", "2",
-                 "--config", "tiny", "--out", str(demos))
-    assert res.returncode == 0, res.stderr[-3000:]
-    table = pd.read_csv(demos)
+    table = tiny_search(demos, 3, "--config", "tiny")
     table["search_success"] = [True, True, False]  # imitate two of them whatever the tiny search found
     table.loc[2, "search_error"] = 1.0  # and not the third (a near miss, within train.demos.max_error, would be)
     table.to_csv(demos, index=False)

@@ -22,5 +22,6 @@ train:
   max_wall_time_s: 7200    # or two hours of training, whichever comes first
   eval_every: 40           # deterministic evaluation on 1024 fixed configurations; best.pt is the best
   eval_timestep: 0.001     # at the evaluation's 1 kHz
+  init_log_std: -1.0       # initial policy std 0.37 (the paper's 1.0 buries the throw in noise)
   actor_hidden: [256, 256, 128]   # smaller networks: on a CPU the learner, not the physics, bounds speed
   critic_hidden: [256, 256, 128]
