@@ -42,10 +42,10 @@ from np_throw.cli import EXPECTED_ERRORS, fail
 from np_throw.config import read_yaml, to_dict
 from np_throw.curriculum import Curriculum
 from np_throw.demos import Demonstrations, read_demos, timed_search
-from np_throw.envs import POLICY_KEYS, make_env, vecnorm_of
+from np_throw.envs import make_env, vecnorm_of
 from np_throw.envs.config import load_env_config
 from np_throw.evaluate import FixedConfigsEval
-from np_throw.modules import make_actor, make_critic, value_norm_of
+from np_throw.modules import make_actor, make_critic, mean_action, value_norm_of
 from np_throw.numerics import PROBE_ROWS, resolve
 from np_throw.ppo_loss import ThrowPPOLoss
 from np_throw.train_config import Config, load_config, staged_reward
@@ -156,9 +156,7 @@ class Trainer:
 
     def mean_action(self, td: TensorDictBase) -> torch.Tensor:
         """The actor's deterministic action for policy keys ``td`` (with gradients)."""
-        head = self.actor.module[0].module
-        loc = head(*[td[k].to(self.device) for k in POLICY_KEYS])[0].float()
-        return torch.tanh(loc) if self.cfg.train.action_dist == "tanh_normal" else loc
+        return mean_action(self.actor, td, self.cfg.train.action_dist)
 
     def pretrain(self) -> None:
         """Behaviour-clone the demonstrations into the actor's mean before the first batch, with the

@@ -96,6 +96,16 @@ def make_actor(env: EnvBase, hidden: Sequence[int], init_log_std: float = 0.0,
                               spec=env.full_action_spec["action"], return_log_prob=True, **dist)
 
 
+def mean_action(actor: ProbabilisticActor, td, action_dist: str) -> torch.Tensor:
+    """The deterministic action of a ``make_actor`` policy for the policy keys of ``td``, with
+    gradients: ``tanh(loc)`` for tanh_normal, the mean ``loc`` itself for normal (whose clipping
+    by the env would stop the gradient)."""
+    head = actor.module[0].module
+    device = next(head.parameters()).device
+    loc = head(*[td[k].to(device) for k in POLICY_KEYS])[0].float()
+    return torch.tanh(loc) if action_dist == "tanh_normal" else loc
+
+
 class ValueNorm(nn.Module):
     """Running mean and std of the value targets (buffers, saved with the critic):
     ``normalize`` maps returns to the network's scale, ``forward`` maps its output back."""

@@ -28,12 +28,8 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from np_throw.cli import run_main
 from np_throw.demos import read_demos, record
 from np_throw.envs import POLICY_KEYS
+from np_throw.modules import mean_action
 from np_throw.rollout import Policy
-
-
-def inputs(td) -> list[torch.Tensor]:
-    """The actor head's inputs, in POLICY_KEYS order."""
-    return [td[k] for k in POLICY_KEYS]
 
 
 def record_demos(pol: Policy, table: pd.DataFrame, seed: int) -> tuple[TensorDictBase, torch.Tensor]:
@@ -77,10 +73,9 @@ def main() -> None:
     obs, act = record_demos(pol, table, args.seed)
     actor, own = record_own(pol, args.keep_envs, pol.cfg.env.task.horizon, args.seed + 1)
     head = actor.module[0].module
-    squash = torch.tanh if pol.cfg.train.action_dist == "tanh_normal" else (lambda x: x)
 
     def action(td) -> torch.Tensor:
-        return squash(head(*inputs(td))[0])
+        return mean_action(actor, td, pol.cfg.train.action_dist)
 
     with torch.no_grad():
         own_target = action(own)
