@@ -1,16 +1,19 @@
-"""Throughput benchmark: the transformed env against raw ``mujoco.batch`` and gymnasium.
+"""Throughput benchmark: the TorchRL env, our gymnasium vector env, raw ``mujoco.batch`` and
+a gymnasium SyncVectorEnv of single simulations.
 
     python -m np_throw.bench [--num-envs 1024] [--steps 16] [--config configs/paper.yaml]
 
-All three do the same work per env step: ``n_sub`` physics steps of the throwing model for
+All do the same work per env step: ``n_sub`` physics steps of the throwing model for
 N simulations with PD control, from the same reset states (sampled objects resting on the
 trays), under random normalized jerk: the env through its transforms (with auto-reset),
-the baselines replaying PD controls of random jerk integrated the same way (one
+the same through ``np_throw.envs.gym_api.ThrowVectorEnv`` (numpy in and out, gymnasium's
+autoreset), the baselines replaying PD controls of random jerk integrated the same way (one
 ``Batch.rollout`` call per env step; a Python ``mj_step`` loop per gymnasium env). Raw
 physics is measured before and after the env and averaged (the machine's speed drifts).
 Prints one line per measurement and, last, one JSON object:
-``env_steps_per_s``, ``raw_physics_steps_per_s`` (in env steps), ``gym_steps_per_s``,
-``ratio_vs_raw``, ``ratio_vs_gym``, ``num_envs``, ``timestep``, ``substeps``.
+``env_steps_per_s``, ``gym_vector_steps_per_s``, ``raw_physics_steps_per_s`` (in env steps),
+``gym_steps_per_s``, ``ratio_vs_raw``, ``ratio_gym_vector_vs_env``, ``ratio_vs_gym``,
+``num_envs``, ``timestep``, ``substeps``.
 """
 
 from __future__ import annotations
@@ -48,6 +51,25 @@ def bench_env(cfg: EnvConfig, n: int, steps: int) -> float:
     t0 = time.perf_counter()
     for _ in range(steps):
         _, td = env.step_and_maybe_reset(act(td))
+    return n * steps / (time.perf_counter() - t0)
+
+
+def bench_gym_vector(cfg: EnvConfig, n: int, steps: int) -> float | None:
+    """Env steps/s of ``ThrowVectorEnv`` (the same batched env, gymnasium's API) under random
+    actions; None without gymnasium."""
+    try:
+        from np_throw.envs.gym_api import ThrowVectorEnv
+    except ImportError:
+        return None
+    venv = ThrowVectorEnv(cfg, num_envs=n, seed=RESET_SEED)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    acts = rng.uniform(-1, 1, (steps + 2, n, venv.single_action_space.shape[0])).astype(np.float32)
+    for a in acts[:2]:  # warm-up
+        venv.step(a)
+    t0 = time.perf_counter()
+    for a in acts[2:]:
+        venv.step(a)
     return n * steps / (time.perf_counter() - t0)
 
 
@@ -149,6 +171,9 @@ def main(argv: list[str] | None = None) -> dict:
     raw_before = bench_raw(cfg, n, args.steps)
     env = bench_env(cfg, n, args.steps)
     print(f"transformed ThrowEnv  {env:10.0f} env steps/s")
+    gym_vec = bench_gym_vector(cfg, n, args.steps)
+    if gym_vec is not None:
+        print(f"gymnasium ThrowVectorEnv {gym_vec:7.0f} env steps/s ({gym_vec / env:.2f}x the TorchRL env)")
     raw = 0.5 * (raw_before + bench_raw(cfg, n, args.steps))
     print(f"raw mujoco.batch      {raw:10.0f} env steps/s")
     gym_rate = bench_gym(cfg, n, args.gym_steps)
@@ -158,9 +183,11 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"gymnasium SyncVectorEnv {gym_rate:8.0f} env steps/s")
     result = {
         "env_steps_per_s": round(env, 1),
+        "gym_vector_steps_per_s": None if gym_vec is None else round(gym_vec, 1),
         "raw_physics_steps_per_s": round(raw, 1),
         "gym_steps_per_s": None if gym_rate is None else round(gym_rate, 1),
         "ratio_vs_raw": round(env / raw, 3),
+        "ratio_gym_vector_vs_env": None if gym_vec is None else round(gym_vec / env, 3),
         "ratio_vs_gym": None if gym_rate is None else round(env / gym_rate, 2),
         "num_envs": n,
         "timestep": cfg.sim.timestep,

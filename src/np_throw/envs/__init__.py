@@ -17,7 +17,7 @@ POLICY_KEYS = [*POLICY_STATE_KEYS, ("policy", "object"), ("policy", "target"), L
 CRITIC_OBS_KEYS = [("critic", k) for k in CRITIC_KEYS]
 
 __all__ = ["ThrowEnv", "JerkIntegrator", "RunningNorm", "make_env", "make_integrator", "vecnorm_of",
-           "POLICY_KEYS", "CRITIC_OBS_KEYS"]
+           "make_gym_env", "make_gym_vector_env", "POLICY_KEYS", "CRITIC_OBS_KEYS"]
 
 
 def make_integrator(cfg: EnvConfig, joint_index: list[int], dt: float | None = None) -> JerkIntegrator:
@@ -59,3 +59,20 @@ def vecnorm_of(env: TransformedEnv) -> VecNormV2 | None:
         if isinstance(t, VecNormV2):
             return t
     return None
+
+
+def make_gym_env(cfg: EnvConfig | str | Path | dict | None = None, **kwargs: object) -> object:
+    """One throwing simulation as a ``gymnasium.Env`` (needs gymnasium; see
+    :mod:`np_throw.envs.gym_api`); ``kwargs``: seed, render_mode and ``section__field=value`` overrides."""
+    from np_throw.envs.gym_api import make_gym_env as make
+
+    return make(cfg, **kwargs)
+
+
+def make_gym_vector_env(cfg: EnvConfig | str | Path | dict | None = None, num_envs: int = 16,
+                        **kwargs: object) -> object:
+    """N throwing simulations on one ``mujoco.batch`` as a ``gymnasium.vector.VectorEnv`` (see
+    :mod:`np_throw.envs.gym_api`); ``kwargs``: seed, autoreset_mode, render_mode and overrides."""
+    from np_throw.envs.gym_api import make_gym_vector_env as make
+
+    return make(cfg, num_envs=num_envs, **kwargs)

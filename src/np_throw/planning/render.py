@@ -55,6 +55,50 @@ def _add_box(scene: mujoco.MjvScene, pos: list[float], half: list[float], rgba: 
     scene.ngeom += 1
 
 
+class Renderer:
+    """Offscreen RGB frames of the throwing model from its side camera, with the basket drawn
+    at the target; one GL context for all frames of models of the same shape (``close`` frees it)."""
+
+    def __init__(self, model: mujoco.MjModel, width: int = 640, height: int = 360):
+        self.model, self.data = model, mujoco.MjData(model)
+        self.width, self.height = width, height
+        model.vis.global_.offwidth, model.vis.global_.offheight = width, height
+        self._ctx = _context(width, height)
+        self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
+        self._scene = mujoco.MjvScene(model, maxgeom=200)
+        self._cam = mujoco.MjvCamera()
+        self._cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._cam.fixedcamid = int(model.camera("side").id)
+        self._opt = mujoco.MjvOption()
+        self._rect = mujoco.MjrRect(0, 0, width, height)
+
+    def render(self, model: mujoco.MjModel, data: mujoco.MjData, target: tuple[float, float] | np.ndarray,
+               radius: float) -> np.ndarray:
+        """The frame [H, W, 3] of ``data`` (its positions; kinematics are recomputed), with the
+        basket of ``radius`` at ``target`` (r, z)."""
+        mujoco.mj_kinematics(model, data)
+        mujoco.mj_camlight(model, data)  # camera and light poses (not part of mj_kinematics)
+        scene = self._scene
+        mujoco.mjv_updateScene(model, data, self._opt, None, self._cam, int(mujoco.mjtCatBit.mjCAT_ALL), scene)
+        r_t, z_t = float(target[0]), float(target[1])
+        wall = 0.01
+        for x in (r_t - radius, r_t + radius):  # basket walls up to the rim at the target height
+            _add_box(scene, [x, 0.0, max(z_t, wall) / 2], [wall, 0.2, max(z_t, wall) / 2], BASKET_RGBA)
+        _add_box(scene, [r_t, 0.0, wall], [radius, 0.2, wall], BASKET_RGBA)
+        mujoco.mjr_render(self._rect, scene, self._con)
+        rgb = np.zeros((self.height, self.width, 3), dtype=np.uint8)
+        mujoco.mjr_readPixels(rgb, None, self._rect, self._con)
+        return np.flipud(rgb).copy()
+
+    def close(self) -> None:
+        """Free the GL context."""
+        if self._ctx is not None:
+            self._con.free()
+            self._ctx.free()
+            self._ctx = None
+
+
 def frames(result: Any, fps: float = 30.0, width: int = 640, height: int = 360) -> list[np.ndarray]:
     """RGB frames [H, W, 3] of ``result.best`` (a :class:`~np_throw.plan.PlanResult`) at ``fps``."""
     from np_throw.planning.geometry import ThrowGeometry
@@ -63,40 +107,18 @@ def frames(result: Any, fps: float = 30.0, width: int = 640, height: int = 360) 
     geom = ThrowGeometry(env, [])
     geom.set_object(float(c.obj[1]), float(c.obj[2]))
     model, data, idx = geom.model, geom.data, geom.idx
-    model.vis.global_.offwidth, model.vis.global_.offheight = width, height
-    ctx = _context(width, height)
+    renderer = Renderer(model, width, height)
     try:
-        con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, con)
-        scene = mujoco.MjvScene(model, maxgeom=200)
-        cam = mujoco.MjvCamera()
-        cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
-        cam.fixedcamid = int(model.camera("side").id)
-        opt = mujoco.MjvOption()
-        rect = mujoco.MjrRect(0, 0, width, height)
         q = ur_to_planar(c.trajectory.q, plan)
         t_end = float(c.trajectory.time[-1])
-        r_t, z_t = result.target
-        rad = env.task.success_radius
         out = []
         for t in np.arange(0.0, t_end, 1.0 / fps):
             data.qpos[idx.arm_qpos] = [np.interp(t, c.trajectory.time, q[:, j]) for j in range(3)]
             data.qpos[idx.obj_qpos] = [np.interp(t, c.sim_time, c.obj_pose[:, j]) for j in range(3)]
-            mujoco.mj_kinematics(model, data)
-            mujoco.mj_camlight(model, data)  # camera and light poses (not part of mj_kinematics)
-            mujoco.mjv_updateScene(model, data, opt, None, cam, int(mujoco.mjtCatBit.mjCAT_ALL), scene)
-            wall = 0.01
-            for x in (r_t - rad, r_t + rad):  # basket walls up to the rim at the target height
-                _add_box(scene, [x, 0.0, max(z_t, wall) / 2], [wall, 0.2, max(z_t, wall) / 2], BASKET_RGBA)
-            _add_box(scene, [r_t, 0.0, wall], [rad, 0.2, wall], BASKET_RGBA)
-            mujoco.mjr_render(rect, scene, con)
-            rgb = np.zeros((height, width, 3), dtype=np.uint8)
-            mujoco.mjr_readPixels(rgb, None, rect, con)
-            out.append(np.flipud(rgb).copy())
-        con.free()
+            out.append(renderer.render(model, data, result.target, env.task.success_radius))
         return out
     finally:
-        ctx.free()
+        renderer.close()
 
 
 def render_throw(result: Any, path: str | Path, fps: float = 30.0, width: int = 640, height: int = 360) -> Path:
