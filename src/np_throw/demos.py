@@ -22,10 +22,9 @@ from torchrl.envs import TransformedEnv
 from torchrl.envs.transforms import VecNormV2
 
 from np_throw.envs import CRITIC_OBS_KEYS, POLICY_KEYS, make_env
-from np_throw.envs.config import OBJECT_FIELDS, EnvConfig
-from np_throw.envs.sampling import sample_joints, sample_objects, sample_targets
+from np_throw.envs.config import EnvConfig
 from np_throw.envs.scripted import BRAKE_STEPS, SEGMENT_STEPS, run_profile
-from np_throw.rollout import config_init, read_configs
+from np_throw.rollout import CONFIG_COLUMNS, config_init, read_configs, sample_table
 
 SPEED_LIMIT = 5.0  # m/s, end-effector speed above which a throw is penalized
 SPEED_PENALTY = 2.0  # m per m/s above SPEED_LIMIT
@@ -77,13 +76,8 @@ def cem(score_fn: ScoreFn, blocks: int, pop: int, segments: int, iters: int, gen
 
 
 def sample_configs(cfg: EnvConfig, n: int, seed: int) -> pd.DataFrame:
-    """N configurations (the evaluate CSV columns) from ``cfg``'s sampling ranges."""
-    gen = torch.Generator().manual_seed(seed)
-    q = sample_joints(cfg, n, gen)
-    target = sample_targets(cfg, n, gen)
-    obj = sample_objects(cfg, n, gen)
-    return pd.DataFrame({"q1": q[:, 0], "q2": q[:, 1], "q3": q[:, 2], "r_t": target[:, 0], "z_t": target[:, 1],
-                         **{f: obj[f] for f in OBJECT_FIELDS}})
+    """N configurations (the evaluate CSV columns, true objects) from ``cfg``'s sampling ranges."""
+    return sample_table(cfg, n, seed)[CONFIG_COLUMNS]
 
 
 def config_errors(env: TransformedEnv, segments: torch.Tensor, table: pd.DataFrame,

@@ -23,10 +23,9 @@ import pandas as pd
 from tqdm import tqdm
 
 from np_throw.cli import EXPECTED_ERRORS, fail
-from np_throw.envs import make_env
 from np_throw.envs.config import EnvConfig
 from np_throw.motion import motion_summary
-from np_throw.rollout import Policy, config_init, configs_of, frozen_env, read_configs, run_episodes
+from np_throw.rollout import Policy, config_init, frozen_env, read_configs, run_episodes, sample_table
 
 
 class FixedConfigsEval:
@@ -40,10 +39,7 @@ class FixedConfigsEval:
     def __init__(self, cfg: EnvConfig, num_configs: int, seed: int, path: Path):
         self.cfg, self.seed, self.path = cfg, seed, Path(path)
         if not self.path.is_file():
-            env = make_env(cfg, num_envs=num_configs, seed=seed, normalize=False)
-            env.reset()
-            table = pd.DataFrame({k: v.numpy() for k, v in configs_of(env.base_env).items()})
-            table.to_csv(self.path, index=False)
+            sample_table(cfg, num_configs, seed).to_csv(self.path, index=False)
         self.table = read_configs(self.path)
 
     def __call__(self, actor: Any, vecnorm: dict[str, Any] | None) -> dict[str, float]:

@@ -18,6 +18,7 @@ from np_throw.checkpoint import load_module_state, read_checkpoint
 from np_throw.config import ConfigError, apply_overrides, check_sections
 from np_throw.envs import make_env, vecnorm_of
 from np_throw.envs.config import OBJECT_FIELDS, OBJECT_HEIGHT_MAX, OBJECT_MASS_MAX, TARGET_R, TARGET_Z, EnvConfig
+from np_throw.envs.sampling import sample_configs
 from np_throw.envs.scripted import brake
 from np_throw.modules import make_actor
 from np_throw.motion import arm_motion
@@ -81,6 +82,15 @@ def configs_of(base: Any) -> dict[str, torch.Tensor]:
         config[f] = true[:, i].float()
         config[f"{f}_obs"] = seen[:, i].float()
     return config
+
+
+def sample_table(cfg: EnvConfig, n: int, seed: int) -> pd.DataFrame:
+    """The n configurations (``CONFIG_COLUMNS`` and ``OBS_COLUMNS``) that a ThrowEnv of ``cfg``
+    with ``seed`` draws at its first reset (the ones ``evaluate --seed`` runs), without building it."""
+    true, est, target, q0 = sample_configs(cfg, n, torch.Generator().manual_seed(int(seed)))
+    cols = {"q1": q0[:, 0], "q2": q0[:, 1], "q3": q0[:, 2], "r_t": target[:, 0], "z_t": target[:, 1],
+            **true, **{f"{f}_obs": est[f] for f in OBJECT_FIELDS}}
+    return pd.DataFrame({k: v.numpy() for k, v in cols.items()})
 
 
 def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = None,

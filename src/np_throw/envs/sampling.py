@@ -51,6 +51,15 @@ def sample_joints(cfg: EnvConfig, n: int, gen: torch.Generator) -> torch.Tensor:
     return torch.stack([q1, -(q1 + q3), q3], dim=-1)
 
 
+def sample_configs(cfg: EnvConfig, n: int, gen: torch.Generator
+                   ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor], torch.Tensor, torch.Tensor]:
+    """n reset configurations in ThrowEnv's draw order: (true objects, their estimates,
+    targets [n, 2], joints [n, 3])."""
+    true = sample_objects(cfg, n, gen)
+    est = estimate_objects(cfg, true, gen)
+    return true, est, sample_targets(cfg, n, gen), sample_joints(cfg, n, gen)
+
+
 def range_of(cfg: EnvConfig, name: str) -> list[float]:
     """The sampling range ``name`` (one of ``SAMPLING_RANGES``) of ``cfg``."""
     section, field = name.split(".")

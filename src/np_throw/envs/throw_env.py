@@ -223,10 +223,7 @@ class ThrowEnv(EnvBase):
         """Sample Table I for envs ``ids_t``; entries of ``init`` ([N, ...] tensors under
         ``q0`` [3], ``target`` [2], ``object`` [5], ``object_obs`` [5]) override the draw."""
         k, cfg, gen = int(ids_t.numel()), self.cfg, self._gen
-        true = sampling.sample_objects(cfg, k, gen)
-        est = sampling.estimate_objects(cfg, true, gen)
-        target = sampling.sample_targets(cfg, k, gen)
-        q0 = sampling.sample_joints(cfg, k, gen)
+        true, est, target, q0 = sampling.sample_configs(cfg, k, gen)
         if init is not None:
             def pick(key: str, width: int) -> torch.Tensor | None:
                 v = init.get(key, None)

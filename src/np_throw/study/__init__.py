@@ -1,0 +1,11 @@
+"""The paper's simulation studies of a trained policy (Section V-A to V-C).
+
+    python -m np_throw.study performance    --checkpoint CKPT --out DIR [--num-configs 4096] [--seeds 0,1,2]
+    python -m np_throw.study generalization --checkpoint CKPT --out DIR
+    python -m np_throw.study sensitivity    --checkpoint CKPT --out DIR
+
+Each writes ``DIR/<name>.csv`` (one row per evaluated cell: its configuration, episodes and
+success rate), ``DIR/<name>.png`` (the paper's kind of figure) and ``DIR/<name>.md`` (the table,
+beside the paper's numbers where it gives them). Every episode is one deterministic rollout
+of ``np_throw.rollout.run_episodes``, as ``evaluate`` runs them, thousands per batched env.
+"""
