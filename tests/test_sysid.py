@@ -182,6 +182,7 @@ def test_hardware_log_round_trip(setup, tmp_path: Path) -> None:
 def test_project_log_is_read(tmp_path: Path) -> None:
     t = np.linspace(0, 1, 11)
     a = np.tile(0.1 * np.arange(6.0), (11, 1))
+    a[:, 4] = np.pi / 2 - 0.15  # wrist_2 where the default (paper) wrist holds it
     write_robot_log(tmp_path / "run.csv", t, a, a + 0.1, a + 0.2, a + 0.3)
     log = read_log(tmp_path / "run.csv")
     np.testing.assert_allclose(log.qd_meas, a + 0.3)
@@ -189,6 +190,24 @@ def test_project_log_is_read(tmp_path: Path) -> None:
 
     ds = Dataset.of([log], 0.001)
     np.testing.assert_allclose(ds.qd_cmd[0, 0], [0.2, 0.3, 0.4])  # UR joints 1-3 are the planar ones
+
+
+def test_a_log_with_the_wrist_on_the_other_side_is_refused(tmp_path: Path) -> None:
+    from np_throw.planning.config import PlanConfig
+    from np_throw.sysid.dataset import Dataset
+
+    t = np.linspace(0, 1, 11)
+    q = np.tile([0.0, -0.7, 1.4, -0.7, -np.pi / 2, np.pi], (11, 1))  # the flipped wrist's held joints
+    write_robot_log(tmp_path / "flip.csv", t, q, 0 * q, q, 0 * q)
+    log = read_log(tmp_path / "flip.csv")
+    with pytest.raises(LogError, match=r"flip.csv: wrist_2 is logged at -1.571 rad .* \+1.571 .* wrist=flipped"):
+        Dataset.of([log], 0.001)
+    flipped = PlanConfig().for_wrist("flipped")
+    assert Dataset.of([log], 0.001, flipped).q0.shape == (1, 3)  # the matching map reads it
+    q[:, 4] = 0.3  # no known wrist: the message gives the override
+    write_robot_log(tmp_path / "odd.csv", t, q, 0 * q, q, 0 * q)
+    with pytest.raises(LogError, match=r"plan.ur_held=\[0,0.3000,0\]"):
+        Dataset.of([read_log(tmp_path / "odd.csv")], 0.001)
 
 
 @pytest.mark.parametrize("case, pattern", [

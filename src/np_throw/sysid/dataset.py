@@ -18,8 +18,10 @@ import numpy as np
 from np_throw.envs.effects import Effect
 from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim
-from np_throw.sysid.logs import RobotLog
-from np_throw.ur5e import UR_PLANAR, ur_to_planar
+from np_throw.sysid.logs import LogError, RobotLog
+from np_throw.ur5e import UR_HELD, UR_PLANAR, WRIST_MAPS, joint_map, ur_to_planar
+
+WRIST_TOLERANCE = 0.5  # rad: a logged wrist_2 this far from the map's is on the other side
 
 
 def hermite(t: np.ndarray, q: np.ndarray, qd: np.ndarray, t_new: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -33,6 +35,25 @@ def hermite(t: np.ndarray, q: np.ndarray, qd: np.ndarray, t_new: np.ndarray) -> 
     pos = (2 * s3 - 3 * s2 + 1) * q0 + (s3 - 2 * s2 + s) * v0 + (-2 * s3 + 3 * s2) * q1 + (s3 - s2) * v1
     vel = ((6 * s2 - 6 * s) * q0 + (3 * s2 - 4 * s + 1) * v0 + (-6 * s2 + 6 * s) * q1 + (3 * s2 - 2 * s) * v1) / h
     return pos, vel
+
+
+def check_wrist(logs: list[RobotLog], plan: PlanConfig) -> None:
+    """Raise LogError when a log's wrist_2 is not where the joint map holds it: the planar
+    model would then put the wrist on the wrong side of wrist_1 and fit the wrong arm. The
+    message names the file, the angles and the override that maps the log. (Base pan and
+    wrist_3 turn about axes that leave the planar dynamics alone; they are not checked.)"""
+    w2 = UR_HELD.index(4)  # wrist_2's place among the held joints
+    held = joint_map(plan)[1][w2]
+    for log in logs:
+        v = float(np.median(log.q_meas[:, 4]))
+        if abs(np.angle(np.exp(1j * (v - held)))) <= WRIST_TOLERANCE:
+            continue
+        match = [name for name, (_, h) in WRIST_MAPS.items()
+                 if abs(np.angle(np.exp(1j * (v - h[w2])))) <= WRIST_TOLERANCE]
+        fix = (f"env.robot.wrist={match[0]} (the {match[0]} wrist's map)" if match
+               else f"plan.ur_held=[0,{v:.4f},0] with the matching plan.ur_offset")
+        raise LogError(f"{log.path}: wrist_2 is logged at {v:+.3f} rad but the joint map holds it at {held:+.3f} rad "
+                       f"(plan.ur_held): the log's wrist is on the other side of wrist_1; run with {fix}")
 
 
 @dataclass
@@ -59,6 +80,7 @@ class Dataset:
         if not logs:
             raise ValueError("no logs given")
         plan = plan or PlanConfig()
+        check_wrist(logs, plan)
 
         def pq(x: np.ndarray) -> np.ndarray:
             return ur_to_planar(x, plan)
