@@ -167,6 +167,23 @@ def good_rows(n: int = 5) -> list[list[float]]:
     return [[0.05 * i] + [0.1] * 30 for i in range(n)]
 
 
+def test_fit_quality_flags_bounds_unidentified_and_tradeoffs() -> None:
+    from np_throw.sysid.fitting import fit_quality
+
+    x = np.array([0.2, 3.0, 0.004, 1.0])
+    lo, hi = np.array([0.2, 0.0, 0.0, 0.0]), np.array([5.0, 6.0, 0.1, 2.0])
+    null = np.array([1.0, 0.0, 0.0, 0.0])
+    sd = np.array([0.01, 0.1, 0.003, 0.3])  # the third covers its null, the fourth is wider than half its value
+    corr = np.eye(4)
+    corr[0, 1] = corr[1, 0] = -0.93
+    cov = corr * np.outer(sd, sd)
+    q = fit_quality(x, 1.96 * sd, cov, lo, hi, null, ["gain", "viscous", "delay", "tau"])
+    assert [(b["param"], b["bound"]) for b in q["at_bound"]] == [("gain", "lower")]
+    assert [(u["param"], u["why"]) for u in q["unidentified"]] == [
+        ("delay", "interval covers the nominal value"), ("tau", "interval wider than half the value")]
+    assert q["correlated"] == [{"params": ["gain", "viscous"], "r": pytest.approx(-0.93)}]
+
+
 def test_hardware_log_round_trip(setup, tmp_path: Path) -> None:
     cfg, sim, streams = setup
     (log,) = simulate_logs(streams[:1], sim, cfg.sysid.synthetic)
@@ -276,7 +293,9 @@ def test_cli_excite_diagnose_and_load_model(tmp_path: Path) -> None:
     rep = json.loads((tmp_path / "d" / "report.json").read_text())
     for key in ("effect", "params", "ranking", "gap_before", "gap_after", "where"):
         assert key in rep
-    assert all(k in rep["ranking"][0] for k in ("effect", "heldout_gap", "delta_bic"))
+    assert all(k in rep["ranking"][0] for k in ("effect", "heldout_gap", "delta_bic", "threshold", "near_miss"))
+    assert all(set(r["quality"]) == {"at_bound", "unidentified", "correlated"} for r in rep["ranking"])
+    assert "refit_frozen" in rep["ranking"][0] and "% / 10 %" in res.stdout  # improvement beside the threshold
     for png in ("fit_joints.png", "residuals.png"):
         assert (tmp_path / "d" / png).stat().st_size > 10_000
     env_cfg = load_env_config(tmp_path / "d" / "model.yaml")

@@ -6,6 +6,9 @@
    scored on held-out ones (split by trajectory) and by the BIC of the training fit; the
    best is named only when significant, else no missing effect is reported. Effects stack:
    the next round runs on the augmented model, refitting the earlier effects jointly.
+   Every candidate's report says its improvement against the threshold (near misses
+   flagged), its parameters at a bound, unidentified or traded off against each other
+   (``fitting.fit_quality``), and the best one is refitted with the unidentified frozen.
 4. Fix and show: the augmented model as an env config (``model.yaml``), ``report.json``,
    plots before / after.
 """
@@ -25,7 +28,7 @@ from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.config import SysidRun
 from np_throw.sysid.dataset import Dataset
-from np_throw.sysid.fitting import Gap, arm_residuals, fit_effect, gap
+from np_throw.sysid.fitting import Gap, arm_residuals, fit_effect, gap, refit_frozen
 from np_throw.sysid.logs import RobotLog
 from np_throw.sysid.naming import Problem, Round, name_effects, named_lines
 from np_throw.sysid.where import where
@@ -71,6 +74,7 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
         fit=lambda eff, found: fit_effect(arm_residuals(train, sim, base, sc), eff, sc, found),
         heldout=lambda found: gap(test, sim, base + found, sc)[0],
         train_rss=lambda found: float((arm_residuals(train, sim, base + found, sc)([], np.zeros((0, 1))) ** 2).sum()),
+        refit=lambda f: refit_frozen(arm_residuals(train, sim, base, sc), f, sc),
     )
     rounds, found, found_ci = name_effects(problem, sc, len(PLANAR_JOINTS), progress)
     gb, ga = rounds[0].gap_before, rounds[-1].gap_after

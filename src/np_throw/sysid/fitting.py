@@ -19,12 +19,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from np_throw.envs.config import PLANAR_JOINTS
 from np_throw.envs.effects import Effect, Param
 from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.config import SysidConfig
 from np_throw.sysid.dataset import Dataset
 
 Z95 = 1.96
+BOUND_FRACTION = 1e-3  # a parameter within this fraction of its range from a bound sits at the bound
+WIDE_INTERVAL = 0.5  # an interval wider than this fraction of the value leaves it unidentified
+CORRELATED = 0.8  # |r| at which two parameters are reported as traded against each other
 
 
 @dataclass
@@ -40,6 +44,7 @@ class Fit:
     rss: float
     m: int  # residuals
     bic: float
+    quality: dict | None = None  # fit_quality of all the fit's parameters
 
 
 def split_columns(free: list[Effect], x: np.ndarray) -> EffectList:
@@ -126,12 +131,68 @@ def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: Effect
     rss, m, k = float(r @ r), r.size, effect.size(3)
     s2 = rss / max(m - x.size, 1) * _autocorr_inflation(r)
     try:
-        ci = Z95 * np.sqrt(np.clip(np.diag(s2 * np.linalg.pinv(jac.T @ jac)), 0.0, None))
+        cov = s2 * np.linalg.pinv(jac.T @ jac)
     except np.linalg.LinAlgError:
-        ci = np.full(x.size, np.inf)
+        cov = np.diag(np.full(x.size, np.inf))
+    ci = Z95 * np.sqrt(np.clip(np.diag(cov), 0.0, None))
     parts = [(e, p[0]) for e, p in split_columns(free, x)]
     cis = [p[0] for _, p in split_columns(free, ci)]
-    return Fit(effect, parts[-1][1], cis[-1], parts[:-1], cis[:-1], rss, m, bic(rss, m, k))
+    null = np.concatenate([e.null(3) for e in free])
+    labels = [f"{e.name}.{lab}" for e in free for lab in e.labels(PLANAR_JOINTS)]
+    quality = fit_quality(x, ci, cov, lo, hi, null, labels)
+    return Fit(effect, parts[-1][1], cis[-1], parts[:-1], cis[:-1], rss, m, bic(rss, m, k), quality)
+
+
+def fit_quality(x: np.ndarray, ci: np.ndarray, cov: np.ndarray, lo: np.ndarray, hi: np.ndarray, null: np.ndarray,
+                labels: list[str]) -> dict:
+    """What a careful engineer checks before trusting a fit: parameters at (within 0.1 % of the
+    range of) a bound, parameters the data do not pin down (the 95 % interval covers the null,
+    i.e. nominal, value or is wider than half the value) and pairs traded against each other
+    (|correlation| >= 0.8)."""
+    span = np.maximum(hi - lo, 1e-300)
+    at_lo, at_hi = (x - lo) <= BOUND_FRACTION * span, (hi - x) <= BOUND_FRACTION * span
+    at_bound = [{"param": lab, "value": float(v), "bound": "lower" if a else "upper",
+                 "bound_value": float(lo_ if a else hi_)}
+                for lab, v, a, b, lo_, hi_ in zip(labels, x, at_lo, at_hi, lo, hi, strict=True) if a or b]
+    unidentified = [{"param": lab, "value": float(v), "ci95": float(c),
+                     "why": "interval covers the nominal value" if abs(v - n) <= c
+                     else "interval wider than half the value"}
+                    for lab, v, c, n in zip(labels, x, ci, null, strict=True)
+                    if abs(v - n) <= c or c > WIDE_INTERVAL * abs(v)]
+    sd = np.sqrt(np.clip(np.diag(cov), 1e-300, None))
+    corr = cov / np.outer(sd, sd)
+    pairs = [{"params": [labels[i], labels[j]], "r": float(corr[i, j])}
+             for i in range(len(x)) for j in range(i + 1, len(x))
+             if np.isfinite(corr[i, j]) and abs(corr[i, j]) >= CORRELATED]
+    return {"at_bound": at_bound, "unidentified": unidentified, "correlated": pairs}
+
+
+def refit_frozen(resid: Residuals, fit: Fit, cfg: SysidConfig) -> dict | None:
+    """Refit ``fit`` with its unidentified parameters frozen at their null (nominal) values:
+    what the identified ones become, and how much of the fit the frozen ones carried
+    (training RSS ratio). None when every parameter is identified or none is."""
+    if not fit.quality or not fit.quality["unidentified"]:
+        return None
+    free = [e for e, _ in fit.found] + [fit.effect]
+    labels = [f"{e.name}.{lab}" for e in free for lab in e.labels(PLANAR_JOINTS)]
+    frozen = {u["param"] for u in fit.quality["unidentified"]}
+    keep = np.array([lab not in frozen for lab in labels])
+    if not keep.any():
+        return {"frozen": sorted(frozen), "params": {}, "rss_ratio": None}
+    x_full = np.concatenate([np.asarray(p, dtype=float) for _, p in fit.found] + [fit.params])
+    x_full = np.where(keep, x_full, np.concatenate([e.null(3) for e in free]))
+    bounds = [_bounds(e) for e in free]
+    lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
+
+    def fun(z: np.ndarray) -> np.ndarray:
+        cols = np.repeat(x_full[:, None], z.shape[1], axis=1)
+        cols[keep] = z
+        return resid(free, cols)
+
+    z, r, _ = levenberg_marquardt(fun, x_full[keep], lo[keep], hi[keep], cfg.max_iter)
+    x_full[keep] = z
+    return {"frozen": sorted(frozen), "params": {lab: float(v) for lab, v in zip(labels, x_full, strict=True)},
+            "rss_ratio": float(r @ r) / max(fit.rss, 1e-300)}
 
 
 def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, lo: np.ndarray,

@@ -22,6 +22,8 @@ from np_throw.sysid.arm import EffectList
 from np_throw.sysid.config import SysidConfig
 from np_throw.sysid.fitting import Fit, bic
 
+NEAR_MISS = 0.5  # a candidate that reaches this fraction of the improvement threshold is reported as near
+
 
 class GapLike(Protocol):
     """A gap: its combined value, one value per held-out item, and a JSON form."""
@@ -40,6 +42,7 @@ class Problem:
     fit: Callable[[Effect, EffectList], Fit]  # fit a candidate on top of the found effects
     heldout: Callable[[EffectList], Any]  # GapLike of (fixed model +) found effects on held-out data
     train_rss: Callable[[EffectList], float]  # training residual sum of squares
+    refit: Callable[[Fit], dict | None] | None = None  # refit with the unidentified parameters frozen
 
 
 @dataclass
@@ -77,11 +80,18 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
             scored.append((g1.combined, f, {
                 "effect": name, "params": f.effect.to_dict(f.params, n_joints),
                 "ci95": f.effect.to_dict(f.ci, n_joints), "heldout_gap": g1.as_dict(),
-                "heldout_improvement": rel, "heldout_improved_fraction": improved, "delta_bic": float(d_bic),
+                "heldout_improvement": rel, "threshold": cfg.min_improvement,
+                "heldout_improved_fraction": improved, "delta_bic": float(d_bic),
                 "significant": bool(significant),
+                "near_miss": bool(not significant and rel >= NEAR_MISS * cfg.min_improvement),
+                "quality": f.quality,
             }))
         scored.sort(key=lambda s: s[0])
         winner = next((f for _, f, r in scored if r["significant"]), None)
+        if problem.refit is not None:  # the best candidate, and the one named, with what is unidentified frozen
+            for _, f, r in scored:
+                if f is scored[0][1] or f is winner:
+                    r["refit_frozen"] = problem.refit(f)
         if winner is not None:
             found = winner.found + [(winner.effect, winner.params)]
             found_ci = winner.found_ci + [winner.ci]
@@ -100,6 +110,23 @@ def named_lines(rep: dict) -> list[str]:
         lines.append(f"missing effect: {e['effect']} ({vals})")
     if not rep["effects"]:
         lines.append("no missing effect found: no candidate shrinks the held-out gap significantly")
+    ranking = rep["rounds"][0]["ranking"] if rep.get("rounds") else rep.get("ranking", [])
+    if ranking:
+        lines.append("candidates (first round; held-out improvement against the threshold):")
+    for r in ranking:
+        flag = "named" if r["significant"] else ("near miss" if r.get("near_miss") else "")
+        lines.append(f"  {r['effect']:<22} {100 * r['heldout_improvement']:6.1f} % / "
+                     f"{100 * r.get('threshold', float('nan')):.0f} %  {flag}".rstrip())
+        q = r.get("quality") or {}
+        for b in q.get("at_bound", []):
+            lines.append(f"    {b['param']} = {b['value']:.4g} at its {b['bound']} bound")
+        for u in q.get("unidentified", []):
+            lines.append(f"    {u['param']} = {u['value']:.4g} +- {u['ci95']:.3g}: not identified ({u['why']})")
+        for c in q.get("correlated", []):
+            lines.append(f"    {c['params'][0]} and {c['params'][1]} traded off (r = {c['r']:+.2f})")
+        rf = r.get("refit_frozen")
+        if rf and rf.get("rss_ratio") is not None:
+            lines.append(f"    refit with {', '.join(rf['frozen'])} frozen: training RSS x {rf['rss_ratio']:.3f}")
     return lines
 
 
