@@ -7,7 +7,7 @@ import json
 import time
 from pathlib import Path
 
-from np_throw.cli import run_main
+from np_throw.cli import int_list, run_main
 from np_throw.rollout import Policy
 from np_throw.study import __doc__ as STUDY_DOC
 from np_throw.study import generalization, performance, sensitivity
@@ -19,17 +19,6 @@ STUDIES = {"performance": performance, "generalization": generalization, "sensit
 DEFAULTS = {"performance": (4096, [0, 1, 2]), "generalization": (512, [0]), "sensitivity": (2048, [0])}
 
 
-def seed_list(text: str) -> list[int]:
-    """``--seeds``: comma-separated ints."""
-    try:
-        seeds = [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-    if not seeds:
-        raise argparse.ArgumentTypeError("expected at least one seed")
-    return seeds
-
-
 def main(argv: list[str] | None = None) -> dict:
     """Run one study; write DIR/<name>.csv, .png, .md, .json and print the markdown."""
     p = argparse.ArgumentParser(description=STUDY_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -39,7 +28,7 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--num-configs", type=int, default=None,
                    help="configurations per cell and seed (default: performance 4096, generalization 512, "
                         "sensitivity 2048)")
-    p.add_argument("--seeds", type=seed_list, default=None,
+    p.add_argument("--seeds", type=int_list, default=None,
                    help="comma-separated, e.g. 0,1,2 (default: performance 0,1,2, the others 0)")
     p.add_argument("--batch", type=int, default=2048, help="simulations per batched env")
     p.add_argument("--no-progress", action="store_true")

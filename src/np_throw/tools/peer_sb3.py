@@ -39,7 +39,7 @@ import pandas as pd
 import torch
 import yaml
 
-from np_throw.cli import run_main
+from np_throw.cli import int_list, run_main
 from np_throw.config import to_dict
 from np_throw.envs import POLICY_KEYS, make_env
 from np_throw.envs.config import load_env_config
@@ -229,14 +229,6 @@ def evaluate_sb3(run_dir: Path, cfg: Config, num_configs: int, seed: int, timest
     return summary
 
 
-def seed_list(text: str) -> list[int]:
-    """``--eval-seeds``: comma-separated ints."""
-    try:
-        return [int(x) for x in text.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
-
-
 def main(argv: list[str] | None = None) -> None:
     """Command line."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -245,7 +237,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--resume", action="store_true", help="continue the run of --run-dir")
     p.add_argument("--eval-only", action="store_true", help="only evaluate the run's model")
     p.add_argument("--eval-configs", type=int, default=4096)
-    p.add_argument("--eval-seeds", type=seed_list, default=[0], help="comma-separated, e.g. 0,1,2")
+    p.add_argument("--eval-seeds", type=int_list, default=[0], help="comma-separated, e.g. 0,1,2")
     p.add_argument("--eval-timestep", type=float, default=0.001, help="s, the evaluation's physics step")
     p.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.seed=1 train.max_wall_time_s=600")
     args = p.parse_args(argv)
