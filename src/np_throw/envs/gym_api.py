@@ -148,7 +148,7 @@ class ThrowVectorEnv(VectorEnv):
         if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset.any():
             raise RuntimeError(f"envs {np.flatnonzero(self._autoreset).tolist()} have ended: reset them "
                                "before stepping again (autoreset is disabled)")
-        td = self.env.step(self._root.set("action", a))
+        td = self.env.step(self._root.set("action", a.to(self.env.device)))
         nxt = td.get("next")
         obs = flat(nxt, self.policy_keys)
         reward = nxt.get("reward")[:, 0].cpu().numpy().astype(np.float64)
