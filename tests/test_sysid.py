@@ -296,6 +296,8 @@ def test_cli_excite_diagnose_and_load_model(tmp_path: Path) -> None:
     assert all(k in rep["ranking"][0] for k in ("effect", "heldout_gap", "delta_bic", "threshold", "near_miss"))
     assert all(set(r["quality"]) == {"at_bound", "unidentified", "correlated"} for r in rep["ranking"])
     assert "refit_frozen" in rep["ranking"][0] and "% / 10 %" in res.stdout  # improvement beside the threshold
+    assert set(rep["sparse_regression"]["joints"]) == {"shoulder_lift", "elbow", "wrist_1"}
+    assert "sparse regression of what is left" in res.stdout
     for png in ("fit_joints.png", "residuals.png"):
         assert (tmp_path / "d" / png).stat().st_size > 10_000
     env_cfg = load_env_config(tmp_path / "d" / "model.yaml")
@@ -370,3 +372,39 @@ def test_diagnose_throws_control_and_bad_files(tmp_path: Path) -> None:
     bad.to_csv(tmp_path / "traj.csv", index=False)
     with pytest.raises(LogError, match=r"traj.csv:3: trajectory 'missing/trajectory.csv'"):
         read_throws(tmp_path / "traj.csv")
+
+
+def test_sparse_regression_recovers_a_hidden_term() -> None:
+    """STLSQ keeps the two true features of a synthetic residual and drops the rest; ``propose``
+    names the velocity-tracking term hidden in fabricated logs."""
+    from np_throw.sysid.dataset import Dataset
+    from np_throw.sysid.sparse import propose, stlsq
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(2000, 8))
+    y = 3.0 * x[:, 2] - 0.5 * x[:, 5] + 0.05 * rng.normal(size=2000)
+    coef = stlsq(x, y, threshold=0.1)
+    assert np.flatnonzero(coef).tolist() == [2, 5]
+    np.testing.assert_allclose(coef[[2, 5]], [3.0, -0.5], rtol=0.05)
+
+    n_logs, n = 6, 80
+    t = np.tile(np.arange(n) * 0.05, (n_logs, 1))
+    phase = rng.uniform(0, 6, (n_logs, 1, 3))
+    qd_cmd = 1.5 * np.sin(2.0 * t[..., None] + phase)
+    q_cmd = np.cumsum(qd_cmd, axis=1) * 0.05
+    qd_meas = qd_cmd - 0.2 * np.sin(5.0 * t[..., None] + 2 * phase)  # a tracking error of its own
+    q_meas = np.cumsum(qd_meas, axis=1) * 0.05
+    e_qd = qd_cmd - qd_meas
+    missed = 2.5 * e_qd  # the acceleration the model misses: velocity-error feedback
+    qd_sim = qd_meas - np.cumsum(missed, axis=1) * 0.05
+    mask = np.ones((n_logs, n), dtype=bool)
+    mask[:, 0] = False
+    zeros = np.zeros((n_logs, 1, 3))
+    ds = Dataset([None] * n_logs, 0.001, zeros, zeros, zeros[:, 0], zeros[:, 0], t / 0.001, mask, q_meas, qd_meas,
+                 q_cmd, qd_cmd, t)
+    rep = propose(ds, qd_sim, train=[0, 1, 2, 3], test=[4, 5], qd_limit=3.0)
+    for joint in ("shoulder_lift", "elbow", "wrist_1"):
+        terms = {tm["feature"]: tm["coef"] for tm in rep["joints"][joint]["terms"]}
+        assert max(terms, key=lambda k: abs(terms[k])) == "e_qd", terms
+        assert terms["e_qd"] == pytest.approx(2.5, rel=0.15) and rep["joints"][joint]["r2_heldout"] > 0.8
+    assert "velocity-error feedback" in rep["summary"]

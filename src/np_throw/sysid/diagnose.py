@@ -9,7 +9,10 @@
    Every candidate's report says its improvement against the threshold (near misses
    flagged), its parameters at a bound, unidentified or traded off against each other
    (``fitting.fit_quality``), and the best one is refitted with the unidentified frozen.
-4. Fix and show: the augmented model as an env config (``model.yaml``), ``report.json``,
+4. What is left: a sparse regression of the acceleration the final model still misses on a
+   library of named features (``sparse.py``), its terms as an equation, scored on the
+   held-out logs.
+5. Fix and show: the augmented model as an env config (``model.yaml``), ``report.json``,
    plots before / after.
 """
 
@@ -31,6 +34,7 @@ from np_throw.sysid.dataset import Dataset
 from np_throw.sysid.fitting import Gap, arm_residuals, fit_effect, gap, refit_frozen
 from np_throw.sysid.logs import RobotLog
 from np_throw.sysid.naming import Problem, Round, name_effects, named_lines
+from np_throw.sysid.sparse import propose
 from np_throw.sysid.where import where
 
 
@@ -49,6 +53,7 @@ class Diagnosis:
     gap_before: Gap
     gap_after: Gap
     sims: dict = field(default_factory=dict)  # before / after simulated q, qd on all logs
+    sparse: dict = field(default_factory=dict)  # sparse.propose on what the final model still misses
 
 
 def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
@@ -83,7 +88,8 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
     return Diagnosis(rounds, base, found, found_ci, [ds.logs[i].name for i in tr_idx],
                      [ds.logs[i].name for i in te_idx], where(ds, qb_all, qdb_all, sc),
                      where(ds, qa_all, qda_all, sc), gb, ga,
-                     sims={"ds": ds, "before": (qb_all, qdb_all), "after": (qa_all, qda_all), "test": te_idx})
+                     sims={"ds": ds, "before": (qb_all, qdb_all), "after": (qa_all, qda_all), "test": te_idx},
+                     sparse=propose(ds, qda_all, tr_idx, te_idx, cfg.env.robot.qd_limit))
 
 
 def augmented_config(cfg: SysidRun, d: Diagnosis) -> dict:
@@ -110,6 +116,7 @@ def report(d: Diagnosis) -> dict:
         "gap_reduction": 1.0 - d.gap_after.combined / d.gap_before.combined if d.gap_before.combined > 0 else 0.0,
         "where": d.where_before,
         "where_after": d.where_after,
+        "sparse_regression": d.sparse,
         "train_logs": d.train,
         "heldout_logs": d.test,
     }
@@ -118,7 +125,8 @@ def report(d: Diagnosis) -> dict:
 def summary_text(rep: dict) -> str:
     """A few lines for a human."""
     b, a = rep["gap_before"], rep["gap_after"]
-    return "\n".join(named_lines(rep) + [
+    sparse = rep.get("sparse_regression", {}).get("summary")
+    return "\n".join(named_lines(rep) + ([f"sparse regression of what is left: {sparse}"] if sparse else []) + [
         f"held-out gap: position {b['pos_rms_rad']:.2e} -> {a['pos_rms_rad']:.2e} rad, velocity "
         f"{b['vel_rms_rad_s']:.2e} -> {a['vel_rms_rad_s']:.2e} rad/s ({100 * rep['gap_reduction']:.0f} % smaller)"])
 
