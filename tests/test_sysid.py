@@ -38,6 +38,8 @@ HIDDEN = {
     "viscous_friction": ([10.0, 5.0, 2.0], [40.0, 20.0, 6.0], 0.20),
     "gain_mismatch": ([0.4, 0.4, 0.4], [0.8, 0.8, 0.8], 0.20),
     "payload_mass": ([0.8], [2.0], 0.20),  # the paper's wrist holds the tray 0.2 m nearer wrist_1's axis
+    "torque_speed_limit": ([0.6], [0.9], 0.15),
+    "servo_gains": ([0.1, 0.1, 0.1, 0.8, 0.8, 0.8], [0.3, 0.3, 0.3, 1.2, 1.2, 1.2], 0.25),  # weak position feedback
 }
 
 
@@ -56,7 +58,7 @@ def hidden(name: str, seed: int) -> np.ndarray:
 def test_library_covers_the_issue_list() -> None:
     assert set(HIDDEN) == set(EFFECTS)
     for cls in EFFECTS.values():
-        assert cls.__doc__ and cls.summary and cls.kind in ("command", "model")
+        assert cls.__doc__ and cls.summary and cls.kind in ("command", "model", "state")
         lo, hi = cls.bounds(3)
         assert np.all(lo < hi) and len(cls.null(3)) == cls.size(3) == len(cls.labels(["a", "b", "c"]))
 
@@ -93,6 +95,7 @@ def test_diagnose_names_hidden_effect(setup, name: str) -> None:
     rep = report(diagnose(logs, cfg, progress=False))
     assert rep["effect"] == name, rep["ranking"][:3]
     found = np.atleast_1d(rep["params"]["values"][eff.params[0].name])
+    value = value[:found.size]  # the first parameter (servo_gains: the stiffness scales)
     tol = HIDDEN[name][2]
     np.testing.assert_allclose(found, value, rtol=tol, err_msg=f"{name}: found {found}, hidden {value}")
     assert rep["gap_after"]["combined"] <= 0.5 * rep["gap_before"]["combined"]
@@ -150,6 +153,9 @@ def test_env_applies_identified_effects() -> None:
     plain = run([])
     delayed = run([{"name": "delay", "params": {"delay": 0.05}}])
     assert np.abs(plain - delayed).max() > 1e-3  # the delayed arm lags behind
+    weak = run([{"name": "torque_speed_limit", "params": {"drop": 0.95}}])  # a state effect, set every 10 ms
+    assert np.abs(plain - weak).max() > 1e-4  # slower from the first steps on
+    assert np.abs(plain - run([{"name": "torque_speed_limit", "params": {"drop": 0.0}}])).max() < 1e-9
     with pytest.raises(Exception, match="robot.effects"):
         load_env_config(None, ["env.robot.effects=[{name: teleport}]"])
     assert parse_effects([{"name": "lag", "params": {"tau": 0.02}}], 3)[0][1][0] == pytest.approx(0.02)

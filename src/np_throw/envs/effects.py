@@ -6,7 +6,10 @@ two kinds:
 - command effects change the reference the joint servos track (delay, lag, rate limits),
   as a stateful filter over chunks of the physics-rate command stream, so the same code
   runs over a whole logged trajectory and, step by step, inside the training env;
-- model effects change MuJoCo parameters of the arm (gains, joint friction, payload).
+- model effects change MuJoCo parameters of the arm (gains, joint friction, payload);
+- state effects depend on the simulated arm's own state: before every chunk of physics
+  steps (``sim.switch_period``, 10 ms) they set the servos' torque limits from the joint
+  speeds (a motor's torque falls with speed), in identification as in the training env.
 
 Parameters are batched: ``p`` has one row per simulation, ``[S, k]``, so many parameter
 values are simulated side by side in one ``mujoco.batch`` rollout. Per-joint parameters
@@ -154,6 +157,11 @@ class Effect:
     # model effects ---------------------------------------------------------
     def apply(self, m: ModelParams, p: np.ndarray) -> None:
         """Edit the per-simulation arm parameters in place."""
+
+    # state effects ---------------------------------------------------------
+    def torque_limits(self, qd: np.ndarray, p: np.ndarray, limit: np.ndarray) -> np.ndarray:
+        """The servos' torque limits [S, J] at joint speeds qd [S, J] (nominal ``limit`` [J])."""
+        return np.broadcast_to(limit, qd.shape).copy()
 
 
 EFFECTS: dict[str, type[Effect]] = {}
@@ -317,6 +325,22 @@ class GainMismatch(Effect):
 
 
 @register
+class TorqueSpeedLimit(Effect):
+    """The servos' torque limit falls with joint speed, as a motor's does under its back-EMF:
+    at speed |qd| a joint can give ``torque_limit x (1 - drop x |qd| / 3 rad/s)`` (at least 5 %),
+    ``drop`` the fraction lost at the UR5e's 3 rad/s. Set from the simulated speed every 10 ms."""
+
+    name = "torque_speed_limit"
+    kind = "state"
+    summary = "torque limit falling with joint speed"
+    params = (Param("drop", 0.0, 0.95, 0.0, "fraction at 3 rad/s"),)
+    REF_SPEED: ClassVar[float] = 3.0  # rad/s
+
+    def torque_limits(self, qd: np.ndarray, p: np.ndarray, limit: np.ndarray) -> np.ndarray:
+        return limit[None] * np.clip(1.0 - p[:, :1] * np.abs(qd) / self.REF_SPEED, 0.05, 1.0)
+
+
+@register
 class PayloadMass(Effect):
     """``payload`` kg more (or less) on the tray than the model has."""
 
@@ -345,9 +369,13 @@ def effects_to_config(effects: list[tuple[Effect, np.ndarray]], n_joints: int) -
     return [{"name": eff.name, "params": eff.to_dict(np.asarray(p).reshape(-1), n_joints)} for eff, p in effects]
 
 
+@register
 class ServoGains(Effect):
-    """Stiffness and damping scaled separately per joint: the free parameters of the paper's
-    actuator identification (``sysid fit``); not a diagnosis candidate, hence not registered."""
+    """Stiffness and damping scaled separately per joint. The free parameters of the paper's
+    actuator identification (``sysid fit``), and a diagnosis candidate: a controller that
+    tracks a streamed velocity command (``speedJ``) and corrects position errors only weakly
+    shows as a low stiffness beside the damping, position errors that build up in fast
+    motion and fade slowly."""
 
     name = "servo_gains"
     kind = "model"

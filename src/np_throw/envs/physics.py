@@ -54,6 +54,16 @@ class SubstepRecord:
     slipping: np.ndarray  # bool, kinetic friction in use
 
 
+def apply_state_effects(effects: list[tuple[Effect, np.ndarray]], forcerange: np.ndarray, qd: np.ndarray,
+                        limit: np.ndarray) -> None:
+    """Set the per-sim actuator torque limits (a ``Batch.expand`` view [S, J, 2]) from the
+    state effects at joint speeds qd [S, J]; several effects give the smallest limit."""
+    hi = np.broadcast_to(limit, qd.shape).copy()
+    for eff, p in effects:
+        hi = np.minimum(hi, eff.torque_limits(qd, p, limit))
+    forcerange[:, :, 0], forcerange[:, :, 1] = -hi, hi
+
+
 class BatchSim:
     """N simulations of the throwing model stepped by ``mujoco.batch`` on all cores."""
 
@@ -94,16 +104,22 @@ class BatchSim:
         (identified by ``np_throw.sysid``; none by default)."""
         params = ModelParams.nominal(cfg.robot.stiffness, cfg.robot.damping, n)
         self._command_effects: list[tuple[Effect, np.ndarray, dict]] = []
+        self._state_effects: list[tuple[Effect, np.ndarray]] = []
         model_effects = False
         for eff, p in parse_effects(cfg.robot.effects, len(PLANAR_JOINTS)):
             p = np.tile(p, (n, 1))
             if eff.kind == "command":
                 q0 = np.tile(np.asarray(cfg.robot.home, dtype=np.float64), (n, 1))
                 self._command_effects.append((eff, p, eff.init_state(q0, np.zeros_like(q0), p, cfg.sim.timestep)))
+            elif eff.kind == "state":
+                self._state_effects.append((eff, p))
             else:
                 eff.apply(params, p)
                 model_effects = True
         self.kp, self.kd = params.kp, params.kd
+        if self._state_effects:
+            self._forcerange = self.batch.expand("actuator_forcerange")
+            self._torque_limit = np.array(self.model.actuator_forcerange[:, 1])
         if model_effects:
             b = self.batch
             views = {"actuator_biasprm": b.expand("actuator_biasprm"), "dof_frictionloss": b.expand("dof_frictionloss"),
@@ -238,6 +254,8 @@ class BatchSim:
         qpos, qvel, sdata, on_tray = [], [], [], []
         for k0 in range(0, n_sub, chunk):
             ctrl = self._controls(q_ref[:, k0:k0 + chunk], qd_ref[:, k0:k0 + chunk])
+            if self._state_effects:
+                apply_state_effects(self._state_effects, self._forcerange, self.arm_qd, self._torque_limit)
             self._geom_friction[:, g, 0] = np.where(self._slipping, self.mu_k, self.mu_s)
             if self.drag.any():  # quadratic air drag from the velocity at the chunk's start
                 v = self.qvel[:, self.idx.obj_dof[:2]]

@@ -2,8 +2,9 @@
 
 This is the robot half of the throwing model (``np_throw.envs.model`` with
 ``with_object=False``): the same links, PD actuators and torque limits, stepped by
-``mujoco.batch`` with per-simulation gains, joint friction and payload, and with the
-command effects of ``np_throw.envs.effects`` applied to the reference first.
+``mujoco.batch`` with per-simulation gains, joint friction and payload, with the
+command effects of ``np_throw.envs.effects`` applied to the reference first and the state
+effects (torque limits from the joint speeds) before every 10 ms chunk, as in the env.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 from np_throw.envs.config import PLANAR_JOINTS, EnvConfig
 from np_throw.envs.effects import ARM_FIELDS, Effect, ModelParams
 from np_throw.envs.model import build_model
+from np_throw.envs.physics import apply_state_effects
 
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
 
@@ -36,7 +38,7 @@ class ArmSim:
     def _batch(self, n: int) -> tuple:
         if n not in self._batches:
             b = mujoco.batch.Batch(self.model, n, self.cfg.sim.nthread, persistent=True)
-            self._batches[n] = (b, {f: b.expand(f) for f in ARM_FIELDS})
+            self._batches[n] = (b, {f: b.expand(f) for f in (*ARM_FIELDS, "actuator_forcerange")})
         return self._batches[n]
 
     def simulate(self, q_ref: np.ndarray, qd_ref: np.ndarray, q0: np.ndarray, qd0: np.ndarray,
@@ -61,16 +63,21 @@ class ArmSim:
         s, t, j = q_ref.shape
         params = ModelParams.nominal(self.cfg.robot.stiffness, self.cfg.robot.damping, s)
         q_ref, qd_ref = np.asarray(q_ref, dtype=np.float64), np.asarray(qd_ref, dtype=np.float64)
+        state_effects = []
         for eff, p in effects:
             p = np.broadcast_to(np.asarray(p, dtype=np.float64), (s, eff.size(j)))
             if eff.kind == "command":
                 state = eff.init_state(q_ref[:, 0].copy(), qd_ref[:, 0].copy(), p, self.dt)
                 q_ref, qd_ref = eff.filter(q_ref, qd_ref, p, state, self.dt)
+            elif eff.kind == "state":
+                state_effects.append((eff, p))
             else:
                 eff.apply(params, p)
         b, views = self._batch(s)
         params.write(views, self.dof, self.tray, float(self.model.body_mass[self.tray]),
                      self.model.body_inertia[self.tray])
+        limit = np.array(self.model.actuator_forcerange[:, 1])
+        views["actuator_forcerange"][:, :, 0], views["actuator_forcerange"][:, :, 1] = -limit, limit
         ids = np.arange(s)
         b.set_const(ids)
         b.reset(ids, stage=mujoco.mjtStage.mjSTAGE_NONE)
@@ -79,4 +86,12 @@ class ArmSim:
         qvel[:] = qd0
         b.forward(ids, stage=mujoco.mjtStage.mjSTAGE_ACC)
         ctrl = params.kp[:, None] * q_ref + params.kd[:, None] * qd_ref
-        return b.rollout(t, control=ctrl, control_spec=CTRL_SPEC, record=record)
+        if not state_effects:
+            return b.rollout(t, control=ctrl, control_spec=CTRL_SPEC, record=record)
+        chunk = max(1, int(round(self.cfg.sim.switch_period / self.dt)))  # the env's chunk of physics steps
+        parts = []
+        for k0 in range(0, t, chunk):
+            apply_state_effects(state_effects, views["actuator_forcerange"], qvel[:, self.dof], limit)
+            parts.append(b.rollout(min(chunk, t - k0), control=ctrl[:, k0:k0 + chunk], control_spec=CTRL_SPEC,
+                                   record=record))
+        return {name: np.concatenate([o[name] for o in parts], 1) for name in record}

@@ -61,6 +61,8 @@ class SysidConfig:
     holdout: float = 0.3  # fraction of trajectories held out for scoring (at least one)
     min_improvement: float = 0.1  # a candidate must shrink the held-out gap by this fraction
     bic_threshold: float = 10.0  # ... and lower the BIC of the training fit by this much
+    occam_margin: float = 0.02  # of the significant candidates whose held-out gap is within this
+    # fraction of the best one's, the one with the lowest BIC is named (fewer parameters win ties)
     max_rounds: int = 3  # effects stack: each round runs on the model augmented so far
     scan_points: int = 9  # coarse scan of each candidate before the least-squares refinement
     throw_scan_points: int = 33  # the same for diagnose-throws (crossing points respond to the

@@ -3,8 +3,10 @@
 Each round fits every candidate effect not yet in the model on the training data (jointly
 with the effects found so far), scores it on the held-out data and by the BIC of the
 training fit, and names the best candidate only when it is significant: the held-out gap
-shrinks by ``min_improvement``, more than half of the held-out items improve, and the BIC
-drops by ``bic_threshold``. The next round runs on the augmented model; rounds stop when
+shrinks by ``min_improvement``, more than half of the held-out items it changes materially
+(by ``min_improvement`` of their own gap) improve, and the BIC
+drops by ``bic_threshold``; of significant candidates within ``occam_margin`` of the best
+held-out gap, the one with the lowest BIC. The next round runs on the augmented model; rounds stop when
 nothing is significant or after ``max_rounds``.
 """
 
@@ -74,7 +76,11 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
             f = problem.fit(cls(), found)
             g1 = problem.heldout(f.found + [(f.effect, f.params)])
             d_bic = f.bic - bic(r0, f.m, 0)
-            improved = float(np.mean(g1.per_log < g0.per_log))
+            # of the held-out items the candidate changes materially (by min_improvement of their
+            # gap: an effect that acts only in fast motion leaves slow logs about as they were),
+            # the share it improves
+            changed = np.abs(g1.per_log - g0.per_log) >= cfg.min_improvement * np.abs(g0.per_log)
+            improved = float(np.mean(g1.per_log[changed] < g0.per_log[changed])) if changed.any() else 0.0
             rel = 1.0 - g1.combined / g0.combined if g0.combined > 0 else 0.0
             significant = rel >= cfg.min_improvement and improved > 0.5 and d_bic <= -cfg.bic_threshold
             scored.append((g1.combined, f, {
@@ -87,7 +93,11 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
                 "quality": f.quality,
             }))
         scored.sort(key=lambda s: s[0])
-        winner = next((f for _, f, r in scored if r["significant"]), None)
+        sig = [(g, f) for g, f, r in scored if r["significant"]]
+        # a flexible candidate that contains a simpler one fits the held-out logs a hair better:
+        # among those within occam_margin of the best, the lowest BIC is named
+        near = [f for g, f in sig if g <= sig[0][0] * (1 + cfg.occam_margin)] if sig else []
+        winner = min(near, key=lambda f: f.bic) if near else None
         if problem.refit is not None:  # the best candidate, and the one named, with what is unidentified frozen
             for _, f, r in scored:
                 if f is scored[0][1] or f is winner:
