@@ -3,8 +3,8 @@
 Each round fits every candidate effect not yet in the model on the training data (jointly
 with the effects found so far), scores it on the held-out data and by the BIC of the
 training fit, and names the best candidate only when it is significant: the held-out gap
-shrinks by ``min_improvement``, more than half of the held-out items it changes materially
-(by ``min_improvement`` of their own gap) improve, and the BIC
+shrinks by ``min_improvement``, more than half of the held-out items it changes at all
+improve, and the BIC
 drops by ``bic_threshold``; of significant candidates within ``occam_margin`` of the best
 held-out gap, the one with the lowest BIC. The next round runs on the augmented model; rounds stop when
 nothing is significant or after ``max_rounds``.
@@ -24,6 +24,7 @@ from np_throw.sysid.arm import EffectList
 from np_throw.sysid.config import SysidConfig
 from np_throw.sysid.fitting import Fit, bic
 
+UNCHANGED = 1e-6  # a held-out item whose gap moves by less than this fraction is one the candidate leaves alone
 NEAR_MISS = 0.5  # a candidate that reaches this fraction of the improvement threshold is reported as near
 
 
@@ -76,10 +77,9 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
             f = problem.fit(cls(), found)
             g1 = problem.heldout(f.found + [(f.effect, f.params)])
             d_bic = f.bic - bic(r0, f.m, 0)
-            # of the held-out items the candidate changes materially (by min_improvement of their
-            # gap: an effect that acts only in fast motion leaves slow logs about as they were),
-            # the share it improves
-            changed = np.abs(g1.per_log - g0.per_log) >= cfg.min_improvement * np.abs(g0.per_log)
+            # of the held-out items the candidate changes at all (an effect that acts only in fast
+            # motion, e.g. a torque limit, leaves slower logs exactly as they were), the share it improves
+            changed = np.abs(g1.per_log - g0.per_log) > UNCHANGED * np.abs(g0.per_log)
             improved = float(np.mean(g1.per_log[changed] < g0.per_log[changed])) if changed.any() else 0.0
             rel = 1.0 - g1.combined / g0.combined if g0.combined > 0 else 0.0
             significant = rel >= cfg.min_improvement and improved > 0.5 and d_bic <= -cfg.bic_threshold
