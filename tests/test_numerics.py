@@ -18,16 +18,21 @@ ROOT = Path(__file__).resolve().parents[1]
 CHECKPOINT = ROOT / "checkpoints" / "cpu_seed0.pt"
 
 
-def test_auto_picks_the_faster_dtype_of_the_probe() -> None:
+def test_auto_picks_the_faster_dtype_of_the_probe(monkeypatch: pytest.MonkeyPatch) -> None:
     seconds = probe([64, 64, 32], batch=256, repeats=1)
     assert set(seconds) == {"float32", "bfloat16"} and all(v > 0 for v in seconds.values())
     n = resolve("auto", [64, 64, 32], 256)
     assert n.chosen in ("float32", "bfloat16") and n.seconds and "avx2" in n.features
     fast = n.seconds["float32"] >= MIN_WORK_S and n.seconds["bfloat16"] < FAST_RATIO * n.seconds["float32"]
     assert n.chosen == ("bfloat16" if fast else "float32")
-    # networks whose pass takes microseconds stay in float32 whatever the noise says
-    tiny = resolve("auto", [32, 32], 64)
-    assert tiny.seconds["float32"] < MIN_WORK_S and tiny.chosen == "float32"
+    # networks whose pass takes microseconds stay in float32 whatever the noise says (the probe's
+    # figures fixed here: a loaded machine can stretch a tiny pass past MIN_WORK_S)
+    import np_throw.numerics as numerics
+
+    monkeypatch.setattr(numerics, "probe", lambda *a, **k: {"float32": 0.5 * MIN_WORK_S, "bfloat16": 0.1 * MIN_WORK_S})
+    assert resolve("auto", [32, 32], 64).chosen == "float32"
+    monkeypatch.setattr(numerics, "probe", lambda *a, **k: {"float32": 2 * MIN_WORK_S, "bfloat16": 0.1 * MIN_WORK_S})
+    assert resolve("auto", [32, 32], 64).chosen == "bfloat16"
     assert resolve("float32", [64, 64, 32], 256).seconds == {}  # nothing to measure
     assert "matmul_dtype auto ->" in n.line()
 
