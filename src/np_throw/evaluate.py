@@ -93,11 +93,16 @@ def evaluate(checkpoint: str | Path, num_configs: int = 4096, seed: int = 0, out
     df = pd.concat(frames, ignore_index=True)
     summary = {**summarize(df), "checkpoint": str(pol.path), "seed": seed, "matmul_dtype": pol.used_dtype}
     if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        df.to_csv(out / "episodes.csv", index=False)
-        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        write_evaluation(df, summary, out)
     return summary
+
+
+def write_evaluation(df: pd.DataFrame, summary: dict[str, Any], out: str | Path) -> None:
+    """``out/episodes.csv`` and ``out/summary.json`` of an evaluation."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    df.to_csv(out / "episodes.csv", index=False)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -203,7 +203,7 @@ def evaluate_sb3(run_dir: Path, cfg: Config, num_configs: int, seed: int, timest
     import pickle
 
     from np_throw.envs.gym_api import flat
-    from np_throw.evaluate import summarize
+    from np_throw.evaluate import summarize, write_evaluation
     from np_throw.rollout import run_episodes
 
     model = lib.PPO.load(str(run_dir / "model.zip"), device="cpu")
@@ -222,10 +222,7 @@ def evaluate_sb3(run_dir: Path, cfg: Config, num_configs: int, seed: int, timest
         frames.append(run_episodes(make_env(env_cfg, num_envs=n, seed=seed + i, normalize=False), actor))
     df = pd.concat(frames, ignore_index=True)
     summary = {**summarize(df), "model": str(run_dir / "model.zip"), "seed": seed, "timestep": timestep}
-    out = run_dir / f"eval_seed{seed}"
-    out.mkdir(parents=True, exist_ok=True)
-    df.to_csv(out / "episodes.csv", index=False)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_evaluation(df, summary, run_dir / f"eval_seed{seed}")
     return summary
 
 
