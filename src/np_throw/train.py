@@ -44,6 +44,7 @@ from np_throw.curriculum import Curriculum
 from np_throw.demos import Demonstrations, read_demos, timed_search
 from np_throw.envs import make_env, vecnorm_of
 from np_throw.envs.config import load_env_config
+from np_throw.envs.target_focus import TargetFocus
 from np_throw.evaluate import FixedConfigsEval
 from np_throw.modules import make_actor, make_critic, mean_action, value_norm_of
 from np_throw.numerics import PROBE_ROWS, resolve
@@ -121,6 +122,9 @@ class Trainer:
         self.curriculum = (Curriculum(cfg.env, t.curriculum, t.curriculum_threshold, t.curriculum_step)
                            if t.curriculum else None)
         self.apply_curriculum()
+        base = self.env.base_env
+        base.set_target_focus(TargetFocus(base.cfg.target.r, base.cfg.target.z, t.target_focus_bins,
+                                          t.target_focus, t.target_focus_window) if t.target_focus > 0 else None)
         self.reward_stage = 0
         self.apply_reward_schedule()
         self.demos, self.demo_search_s = self.make_demos() if t.demos.enabled else (None, 0.0)
@@ -191,6 +195,7 @@ class Trainer:
             "vecnorm": None if vn is None else vn.state_dict(), "iteration": self.iteration, "frames": self.frames,
             "wall": self.wall, "lr": self.lr, "best_success": self.best_success, "config": to_dict(self.cfg),
             "curriculum_level": self.level, "numerics": asdict(self.numerics),
+            "target_focus": None if (f := self.env.base_env.target_focus) is None else f.state_dict(),
             "rng": {"torch": torch.get_rng_state(), "env": self.env.base_env.generator.get_state(),
                     "cuda": torch.cuda.get_rng_state_all() if self.device.type == "cuda" else None},
         }
@@ -241,6 +246,9 @@ class Trainer:
         if self.curriculum is not None:
             self.curriculum.level = float(ck.get("curriculum_level", 0.0))
             self.apply_curriculum()
+        focus = self.env.base_env.target_focus
+        if focus is not None and ck.get("target_focus") is not None:
+            focus.load_state_dict(ck["target_focus"])
         self.apply_reward_schedule()
 
     def apply_reward_schedule(self) -> None:

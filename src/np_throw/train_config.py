@@ -157,6 +157,10 @@ class TrainConfig:
     # the sampling ranges widen from it to the env's own (np_throw.curriculum); None: no curriculum
     curriculum_threshold: float = 0.8  # widen after an iteration with at least this training success
     curriculum_step: float = 0.1  # fraction of the way to the full ranges per widening
+    target_focus: float = 0.0  # share of the training resets whose target comes from the (r, z) bins
+    # weighted by their recent failure rate (np_throw.envs.target_focus); 0: uniform (the paper)
+    target_focus_bins: list[int] = field(default_factory=lambda: [4, 4])  # bins over target.r, target.z
+    target_focus_window: int = 512  # episodes per bin its running success rate spans
     reward_schedule: list[RewardStage] = field(default_factory=list)  # reward weights by trained
     # frames (e.g. the live term off once the policy throws); [] keeps env.reward throughout
     demos: DemoConfig = field(default_factory=DemoConfig)  # demonstrations to start from (off by default)
@@ -188,6 +192,11 @@ class TrainConfig:
                f"must be adaptive or fixed, got {self.lr_schedule!r}")
         check(all(int(h) >= 1 for h in self.actor_hidden + self.critic_hidden), "train.actor_hidden",
                "layer widths must be >= 1")
+        check(0.0 <= self.target_focus <= 1.0, "train.target_focus", f"must be in [0, 1], got {self.target_focus}")
+        check(len(self.target_focus_bins) == 2 and min(self.target_focus_bins) >= 1 and self.target_focus_window >= 1,
+              "train.target_focus_bins", "must be [n_r, n_z] >= 1, with target_focus_window >= 1")
+        check(not (self.target_focus > 0 and self.curriculum), "train.target_focus",
+              "cannot be combined with train.curriculum (its bins span the full target ranges)")
         check(0 < self.curriculum_step <= 1, "train.curriculum_step", f"must be in (0, 1], got {self.curriculum_step}")
         check(self.matmul_dtype in ("auto", *MATMUL_DTYPES), "train.matmul_dtype",
               f"must be auto, float32 or bfloat16, got {self.matmul_dtype!r}")

@@ -33,6 +33,7 @@ from torchrl.envs import EnvBase
 from np_throw.envs import sampling, task
 from np_throw.envs.config import OBJECT_FIELDS, PLANAR_JOINTS, REWARD_TERMS, EnvConfig, RewardConfig, load_env_config
 from np_throw.envs.physics import BatchSim, SubstepRecord
+from np_throw.envs.target_focus import TargetFocus
 from np_throw.envs.transforms import COMMAND_KEY
 
 
@@ -133,6 +134,7 @@ class ThrowEnv(EnvBase):
         self.success_rate = 0.0  # of the recent episodes (reward.scale_penalties_by_success_rate)
         self._counted = torch.zeros(n, dtype=torch.bool)  # the episode's end is in success_rate
         self._staged: TensorDict | None = None
+        self.target_focus: TargetFocus | None = None  # set_target_focus (training only)
         self._substeps: list[SubstepLog] | None = None
         self._make_specs()
 
@@ -147,6 +149,11 @@ class ThrowEnv(EnvBase):
         ``np_throw.envs.sampling.SAMPLING_RANGES``, e.g. ``{"target.r": [1.5, 2.0]}``); the others
         stay as they are."""
         self.cfg = sampling.with_ranges(self.cfg, ranges)
+
+    def set_target_focus(self, focus: TargetFocus | None) -> None:
+        """Draw sampled targets from ``focus`` (failure-weighted bins, which the env's ended
+        episodes update) instead of uniformly; None: uniform again. Staged targets are unaffected."""
+        self.target_focus = focus
 
     def record_substeps(self, on: bool = True) -> None:
         """Start (clearing what was kept) or stop keeping every substep's record (``substep_log``)."""
@@ -224,6 +231,8 @@ class ThrowEnv(EnvBase):
         ``q0`` [3], ``target`` [2], ``object`` [5], ``object_obs`` [5]) override the draw."""
         k, cfg, gen = int(ids_t.numel()), self.cfg, self._gen
         true, est, target, q0 = sampling.sample_configs(cfg, k, gen)
+        if self.target_focus is not None:
+            target = self.target_focus.sample(k, gen)
         if init is not None:
             def pick(key: str, width: int) -> torch.Tensor | None:
                 v = init.get(key, None)
@@ -352,6 +361,8 @@ class ThrowEnv(EnvBase):
             w = min(1.0, int(ending.sum()) / (4 * self.num_envs))
             rate = float(self._outcome.success[ending].double().mean())
             self.success_rate = (1 - w) * self.success_rate + w * rate
+            if self.target_focus is not None:
+                self.target_focus.update(self._target[ending], self._outcome.success[ending])
         on_tray = rec.contact[:, -1]
         if failed.any():
             self.num_failures += int(failed.sum())
