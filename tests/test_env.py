@@ -5,10 +5,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
 import yaml
+from tensordict import TensorDictBase
 from torchrl.envs.utils import check_env_specs
 
 from np_throw.config import ConfigError, config_file, to_dict
@@ -631,3 +633,41 @@ def test_the_env_keeps_the_success_rate_of_its_recent_episodes() -> None:
                       target=torch.tensor([2.26, 0.0]), object=torch.tensor([0.5, 0.1, 0.1, 0.6, 0.6]))
     assert out["outcome", "success"].item() == 1
     assert env.base_env.success_rate == pytest.approx(0.25)  # one success, weighed 1 / (4 x 1 env)
+
+
+def first_outcomes(env: Any, steps: int, **init: torch.Tensor) -> tuple[TensorDictBase, torch.Tensor]:
+    """The scripted throw in ``env``: each episode's outcome when it first ends, and that step."""
+    from np_throw.envs.scripted import THROW_SEGMENTS, segment_action
+
+    base = env.base_env
+    base.stage_reset(**init)
+    td = env.reset()
+    n = base.num_envs
+    final = td["outcome"].clone()
+    at = torch.full((n,), -1)
+    for k in range(steps):
+        x = td["integrator", "x"]
+        td["action"] = segment_action(k, THROW_SEGMENTS, x[:, 1], x[:, 2], base.cfg.robot.jerk_limit).float()
+        nxt = env.step(td)["next"]
+        new = nxt["done"].squeeze(-1) & (at < 0)
+        final[new] = nxt["outcome"][new]
+        at[new] = k
+        td = nxt
+    return final, at
+
+
+def test_end_when_clear_grades_the_flight_as_the_simulation_ends_it() -> None:
+    """The ballistic grade at the clearance gives the simulated crossing, steps earlier."""
+    init = dict(q0=torch.tensor(EnvConfig().robot.home), target=torch.tensor([[2.26, 0.0], [3.0, 0.0], [2.2, 0.6]]),
+                object=torch.tensor([0.5, 0.1, 0.1, 0.6, 0.6]))
+    sim, sim_at = first_outcomes(make_env(num_envs=3, normalize=False,
+                                          overrides=["env.task.brake_when_clear=true"]), 64, **init)
+    graded, graded_at = first_outcomes(make_env(num_envs=3, normalize=False, overrides=[
+        "env.task.brake_when_clear=true", "env.task.end_when_clear=true"]), 64, **init)
+    assert sim["success"].squeeze(-1).tolist() == graded["success"].squeeze(-1).tolist() == [1.0, 0.0, 1.0]
+    assert bool((graded["clear"] == 1).all()) and bool((graded_at + 5 <= sim_at).all())  # ends >= 5 steps sooner
+    crossed = sim["crossed"].squeeze(-1) > 0
+    assert graded["crossed"].squeeze(-1).bool().tolist() == crossed.tolist()
+    assert torch.allclose(graded["cross_x"][crossed], sim["cross_x"][crossed], atol=0.005)
+    with pytest.raises(ConfigError, match="brake_when_clear"):
+        make_env(num_envs=1, overrides=["env.task.end_when_clear=true"])

@@ -17,9 +17,18 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from np_throw.checkpoint import load_module_state, read_checkpoint
 from np_throw.config import ConfigError, apply_overrides, check_sections
 from np_throw.envs import make_env, vecnorm_of
-from np_throw.envs.config import OBJECT_FIELDS, OBJECT_HEIGHT_MAX, OBJECT_MASS_MAX, TARGET_R, TARGET_Z, EnvConfig
+from np_throw.envs.config import (
+    OBJECT_FIELDS,
+    OBJECT_HEIGHT_MAX,
+    OBJECT_MASS_MAX,
+    TARGET_R,
+    TARGET_Z,
+    EnvConfig,
+    evaluation_config,
+)
 from np_throw.envs.sampling import sample_configs
 from np_throw.envs.scripted import brake
+from np_throw.envs.throw_env import BOOL_OUTCOMES
 from np_throw.modules import make_actor
 from np_throw.motion import arm_motion
 from np_throw.numerics import inference_dtype
@@ -60,8 +69,9 @@ class Policy:
 
 def frozen_env(cfg: EnvConfig, num_envs: int, seed: int, vecnorm: dict[str, Any] | None) -> Any:
     """A ``make_env`` stack whose observation normalization holds ``vecnorm`` (a VecNormV2
-    state dict, e.g. a checkpoint's) and is frozen there."""
-    env = make_env(cfg, num_envs=num_envs, seed=seed)
+    state dict, e.g. a checkpoint's) and is frozen there; flights are simulated to their real
+    outcome (``evaluation_config``)."""
+    env = make_env(evaluation_config(cfg), num_envs=num_envs, seed=seed)
     vn = vecnorm_of(env)
     if vn is not None and vecnorm is not None:
         vn.load_state_dict(vecnorm)
@@ -98,8 +108,9 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
     """One deterministic episode per env over the whole horizon; returns its configuration,
     outcome (frozen at the episode's end) and arm motion (``np_throw.motion``) per row.
 
-    Once an env's episode has ended its arm brakes (``np_throw.envs.scripted.brake``) for the
-    rest of the horizon, as a planned stream does. ``actions``: when a list, each step's action
+    Once an env's episode has ended (with ``task.brake_when_clear``: once its object is clear of
+    the tray) its arm brakes (``np_throw.envs.scripted.brake``) for the rest of the horizon, as a
+    planned stream does. ``actions``: when a list, each step's action
     [N, J] (the policy's, then the braking) is appended to it (planning needs the full command).
     """
     base = env.base_env
@@ -112,14 +123,16 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
     finished = torch.zeros(n, dtype=torch.bool)
     steps = torch.zeros(n, dtype=torch.long)
     jerk_limit, dt = base.cfg.robot.jerk_limit, base.policy_dt
+    brake_clear = base.cfg.task.brake_when_clear
     qd, qdd = [], [td["integrator", "x"][:, 2].cpu().double()]
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for _ in range(base.cfg.task.horizon):
             x = td["integrator", "x"]
             td = actor(td)
-            if finished.any():
+            braking = finished | (td["outcome", "clear"].squeeze(-1).cpu() > 0.5) if brake_clear else finished
+            if braking.any():
                 stop = brake(x[:, 1], x[:, 2], jerk_limit).to(td["action"].dtype)
-                td["action"] = torch.where(finished[:, None].to(stop.device), stop, td["action"])
+                td["action"] = torch.where(braking[:, None].to(stop.device), stop, td["action"])
             if actions is not None:
                 actions.append(td["action"].detach().cpu().clone())
             td = env.step(td)
@@ -147,7 +160,7 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
     rows.update(arm_motion(torch.stack(qd, 1).numpy(), np.diff(acc, axis=1) / dt, dt, rows["release_time"],
                            rows["released"] > 0.5, base.cfg.task.rest_speed))
     df = pd.DataFrame(rows)
-    for col in ("success", "crossed", "released", "arm_hit"):
+    for col in BOOL_OUTCOMES:
         df[col] = df[col] > 0.5
     return df
 

@@ -7,6 +7,7 @@ units are SI (m, kg, s, rad).
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -339,6 +340,13 @@ class TaskConfig:
     # that bringing the arm to rest is trained; false: it ends when the object lands
     rest_speed: float = 0.05  # rad/s
     rest_acc: float = 1.0  # rad/s^2
+    brake_when_clear: bool = False  # not in the paper: the policy acts until the object is clear of
+    # the tray (off it for clear_steps whole policy steps); from then on the arm brakes to rest by
+    # the law of np_throw.envs.scripted.brake, in every rollout (evaluate, plan, export)
+    end_when_clear: bool = False  # training: the episode ends once the object is clear, graded by
+    # its ballistic flight from there (exact without drag), so no frames go to the flight and the
+    # braking; needs brake_when_clear. Evaluations always simulate the flight (evaluation_config)
+    clear_steps: int = 1  # whole policy steps off the tray that make the object clear
     thrown_on_arm: bool = True  # the object touching the arm counts as thrown (the paper's flag:
     # no contact with the tray). false: it does not, so an object resting on the arm earns no
     # live term and the exploit above pays nothing without ending the episode on every touch
@@ -351,6 +359,9 @@ class TaskConfig:
               f"must be jerk, acceleration or velocity, got {self.action_type!r}")
         check(self.obs_history >= 1, "env.task.obs_history", f"must be >= 1, got {self.obs_history}")
         check(self.rest_speed > 0 and self.rest_acc > 0, "env.task.rest_speed", "rest_speed and rest_acc must be > 0")
+        check(self.clear_steps >= 1, "env.task.clear_steps", f"must be >= 1, got {self.clear_steps}")
+        check(self.brake_when_clear or not self.end_when_clear, "env.task.end_when_clear",
+              "needs env.task.brake_when_clear: true (a policy trained to stop at the clearance must not act after it)")
         check(0.0 < self.obs_norm_decay <= 1.0, "env.task.obs_norm_decay",
               f"must be in (0, 1], got {self.obs_norm_decay}")
         return self
@@ -398,3 +409,13 @@ def load_env_config(
     else:
         data = section_data(cfg, "env")
     return from_dict(EnvConfig, apply_overrides(data, items), "env.").validate()
+
+
+def evaluation_config(cfg: EnvConfig) -> EnvConfig:
+    """The env an evaluation runs: ``cfg`` with every flight simulated to its real outcome
+    (``task.end_when_clear`` off; the arm still brakes once the object is clear)."""
+    if not cfg.task.end_when_clear:
+        return cfg
+    out = copy.deepcopy(cfg)
+    out.task.end_when_clear = False
+    return out.validate()

@@ -33,7 +33,7 @@ from torchrl.data import Bounded
 from torchrl.envs.utils import step_mdp
 
 from np_throw.envs.config import EnvConfig, load_env_config
-from np_throw.envs.throw_env import OUTCOME_KEYS, ThrowEnv
+from np_throw.envs.throw_env import BOOL_OUTCOMES, OUTCOME_KEYS, ThrowEnv
 
 ENV_ID = "np_throw/Throw-v0"
 STAGE_KEYS = ("q0", "target", "object", "object_obs")
@@ -217,7 +217,7 @@ class ThrowVectorEnv(VectorEnv):
         out = td.get("outcome")
         for k, d in OUTCOME_KEYS.items():
             v = out.get(k).cpu().numpy()
-            info[k] = v[:, 0].astype(bool if k in ("success", "crossed", "released", "arm_hit") else np.float64) \
+            info[k] = v[:, 0].astype(bool if k in BOOL_OUTCOMES else np.float64) \
                 if d == 1 else v.astype(np.float64)
         for k in list(info):
             info["_" + k] = np.ones(self.num_envs, dtype=bool)

@@ -39,19 +39,27 @@ def velocity_to_target(v_obj: torch.Tensor, p_obj: torch.Tensor, p_target: torch
     return (v_obj * d).sum(-1) / (vn * dn).clamp_min(eps) * (vn > eps)
 
 
+def ballistic_landing(p_obj: torch.Tensor, v_obj: torch.Tensor, z_c: torch.Tensor,
+                      g: float = 9.81) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where the object's ballistic flight from (p_obj, v_obj) [N, 2] descends through the
+    elevation z_c [N]: (x there [N], whether the flight reaches z_c [N]); an unreached z_c gives
+    the apex's x."""
+    x, z = p_obj[:, 0], p_obj[:, 1]
+    vx, vz = v_obj[:, 0], v_obj[:, 1]
+    disc = vz**2 + 2 * g * (z - z_c)
+    t_land = (vz + disc.clamp_min(0).sqrt()) / g
+    reached = disc >= 0
+    return x + vx * torch.where(reached, t_land, vz.clamp_min(0) / g), reached
+
+
 def ballistic_error(p_obj: torch.Tensor, v_obj: torch.Tensor, r_t: torch.Tensor, z_c: torch.Tensor,
                     g: float = 9.81) -> torch.Tensor:
     """|x_land - r_t| of the object's ballistic flight from (p_obj, v_obj) [N, 2] to its crossing
     elevation z_c [N] (m); a flight that cannot reach z_c scores its apex's horizontal distance
     from r_t plus how far the apex stays below z_c."""
-    x, z = p_obj[:, 0], p_obj[:, 1]
-    vx, vz = v_obj[:, 0], v_obj[:, 1]
-    disc = vz**2 + 2 * g * (z - z_c)
-    t_land = (vz + disc.clamp_min(0).sqrt()) / g
-    t_apex = vz.clamp_min(0) / g
-    apex_z = z + vz.clamp_min(0) ** 2 / (2 * g)
-    short = (x + vx * t_apex - r_t).abs() + (z_c - apex_z).clamp_min(0)
-    return torch.where(disc >= 0, (x + vx * t_land - r_t).abs(), short)
+    x_land, reached = ballistic_landing(p_obj, v_obj, z_c, g)
+    apex_z = p_obj[:, 1] + v_obj[:, 1].clamp_min(0) ** 2 / (2 * g)
+    return (x_land - r_t).abs() + torch.where(reached, torch.zeros_like(apex_z), (z_c - apex_z).clamp_min(0))
 
 
 def success_kernel(r: torch.Tensor, a: float) -> torch.Tensor:
@@ -169,6 +177,7 @@ class Outcome:
     num_releases: torch.Tensor  # tray-contact -> no-contact transitions before crossing (hops + 1)
     max_ee_speed: torch.Tensor  # m/s
     arm_hit: torch.Tensor  # bool, the object touched the robot other than the tray
+    clear: torch.Tensor  # bool, the object has been off the tray for task.clear_steps whole policy steps
 
     @classmethod
     def zeros(cls, n: int, dtype: torch.dtype = torch.float32) -> Outcome:
@@ -178,7 +187,7 @@ class Outcome:
         return cls(success=b.clone(), crossed=b.clone(), cross_x=f.clone(), error=f.clone() + float("inf"),
                    min_dist=f.clone() + float("inf"), released=b.clone(), release_time=f.clone(),
                    release_vel=torch.zeros(n, 2, dtype=dtype), num_releases=f.clone(), max_ee_speed=f.clone(),
-                   arm_hit=b.clone())
+                   arm_hit=b.clone(), clear=b.clone())
 
     def reset(self, mask: torch.Tensor) -> None:
         """Clear the episodes in ``mask``."""
@@ -252,4 +261,17 @@ def update_outcome(out: Outcome, *, obj_xz: torch.Tensor, obj_vxz: torch.Tensor,
     cross_err = (out.cross_x - target[:, 0]).abs()
     out.error = torch.where(out.crossed, cross_err, out.min_dist)
     out.success = out.crossed & (cross_err <= radius)
+    return out
+
+
+def predict_outcome(out: Outcome, rows: torch.Tensor, *, p_obj: torch.Tensor, v_obj: torch.Tensor,
+                    target: torch.Tensor, z_cross: torch.Tensor, radius: float) -> Outcome:
+    """Grade the episodes in ``rows`` [N] by the ballistic flight from (p_obj, v_obj) [N, 2]
+    (``task.end_when_clear``): crossed where it reaches z_c, at its landing x, success within radius."""
+    x_land, reached = ballistic_landing(p_obj, v_obj, z_cross)
+    err = ballistic_error(p_obj, v_obj, target[:, 0], z_cross)
+    out.crossed = torch.where(rows, reached, out.crossed)
+    out.cross_x = torch.where(rows & reached, x_land.to(out.cross_x.dtype), out.cross_x)
+    out.error = torch.where(rows, err.to(out.error.dtype), out.error)
+    out.success = torch.where(rows, reached & (err <= radius), out.success)
     return out

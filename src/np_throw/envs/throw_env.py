@@ -89,7 +89,9 @@ CRITIC_KEYS = {
 OUTCOME_KEYS = {
     "success": 1, "crossed": 1, "cross_x": 1, "error": 1, "min_dist": 1, "released": 1,
     "release_time": 1, "release_vel": 2, "num_releases": 1, "max_ee_speed": 1, "arm_hit": 1,
+    "clear": 1,
 }
+BOOL_OUTCOMES = ("success", "crossed", "released", "arm_hit", "clear")  # the outcome keys that are flags
 
 
 class ThrowEnv(EnvBase):
@@ -130,6 +132,7 @@ class ThrowEnv(EnvBase):
         self._prev_contact = torch.ones(n, dtype=torch.bool)
         self._outcome = task.Outcome.zeros(n, f64)
         self._decided = torch.zeros(n, dtype=torch.bool)  # the episode's outcome is final
+        self._off_steps = torch.zeros(n, dtype=torch.long)  # whole policy steps the object has been off the tray
         self._predicted = torch.zeros(n, dtype=f64)  # m, the ballistic landing error at the last step's end
         self.success_rate = 0.0  # of the recent episodes (reward.scale_penalties_by_success_rate)
         self._counted = torch.zeros(n, dtype=torch.bool)  # the episode's end is in success_rate
@@ -199,7 +202,7 @@ class ThrowEnv(EnvBase):
         self.observation_spec = Composite(
             policy=comp({"object": 5, "target": 2}),
             critic=comp(CRITIC_KEYS, binary=("thrown",)),
-            outcome=comp(OUTCOME_KEYS, binary=("success", "crossed", "released", "arm_hit")),
+            outcome=comp(OUTCOME_KEYS, binary=BOOL_OUTCOMES),
             reward_terms=comp({k: 1 for k in REWARD_TERMS}),
             shape=(n,), device=dev,
         )
@@ -263,6 +266,7 @@ class ThrowEnv(EnvBase):
         self._prev_xz[ids_t] = torch.from_numpy(self.sim.obj_pos[ids][:, :2].copy())
         self._prev_contact[ids_t] = True
         self._decided[ids_t] = False
+        self._off_steps[ids_t] = 0
         self._counted[ids_t] = False
         self._predicted[ids_t] = task.ballistic_error(self._prev_xz[ids_t], torch.zeros(k, 2, dtype=torch.float64),
                                                       target[:, 0], self._z_cross()[ids_t])
@@ -325,16 +329,17 @@ class ThrowEnv(EnvBase):
         self._steps += 1
         arm_hit = rec.arm_contact.any(1) & ~failed
         self._outcome.arm_hit |= arm_hit
+        graded = self._clear(rec, failed, was_decided, z_cross)
         landed = rec.floor_contact | (arm_hit & self.cfg.task.end_on_arm_contact)
         timeout = self._steps >= self.cfg.task.horizon  # the task's end: terminal, nothing to bootstrap
         last = cmd[:, -1]
-        decided = was_decided | self._outcome.crossed | landed | rec.robot_env_contact | timeout
+        decided = was_decided | self._outcome.crossed | landed | rec.robot_env_contact | timeout | graded
         if at_rest_mode:
             resting = ((last[:, 1].abs() < self.cfg.task.rest_speed).all(-1)
                        & (last[:, 2].abs() < self.cfg.task.rest_acc).all(-1))
-            ended = rec.robot_env_contact | (decided & resting) | timeout
+            ended = rec.robot_env_contact | (decided & resting) | timeout | graded
         else:
-            ended = landed | rec.robot_env_contact | timeout
+            ended = landed | rec.robot_env_contact | timeout | graded
         terminated = ended & ~failed
         self._decided = decided & ~failed
         # the predicted error, or the outcome's once decided: its decrease is the step's progress
@@ -377,6 +382,22 @@ class ThrowEnv(EnvBase):
         out.set("reward", torch.nan_to_num(reward).to(torch.float32)[:, None].to(self.device))
         out.update(self._done_td(terminated, failed))
         return out
+
+    def _clear(self, rec: Substeps, failed: torch.Tensor, was_decided: torch.Tensor,
+               z_cross: torch.Tensor) -> torch.Tensor:
+        """Mark the objects off the tray for ``task.clear_steps`` whole steps as clear; with
+        ``task.end_when_clear``, grade those still undecided by their ballistic flight and return
+        them (their episodes end here), else nothing."""
+        t = self.cfg.task
+        off = ~rec.contact.any(1)
+        self._off_steps = torch.where(off, self._off_steps + 1, torch.zeros_like(self._off_steps))
+        clear_now = (self._off_steps >= t.clear_steps) & ~self._outcome.clear & ~failed
+        self._outcome.clear |= clear_now
+        graded = clear_now & ~was_decided & ~self._outcome.crossed if t.end_when_clear else torch.zeros_like(off)
+        if graded.any():
+            task.predict_outcome(self._outcome, graded, p_obj=rec.obj_xz[:, -1], v_obj=rec.obj_vxz[:, -1],
+                                 target=self._target, z_cross=z_cross, radius=t.success_radius)
+        return graded
 
     def _done_td(self, terminated: torch.Tensor, truncated: torch.Tensor) -> TensorDict:
         n, dev = self.num_envs, self.device

@@ -42,7 +42,7 @@ import yaml
 from np_throw.cli import int_list, run_main
 from np_throw.config import to_dict
 from np_throw.envs import POLICY_KEYS, make_env
-from np_throw.envs.config import load_env_config
+from np_throw.envs.config import evaluation_config, load_env_config
 from np_throw.train_config import Config, config_from_dict, load_config
 
 
@@ -209,7 +209,7 @@ def evaluate_sb3(run_dir: Path, cfg: Config, num_configs: int, seed: int, timest
     model = lib.PPO.load(str(run_dir / "model.zip"), device="cpu")
     with open(run_dir / "vecnormalize.pkl", "rb") as f:
         vn = pickle.load(f)
-    env_cfg = load_env_config(cfg.env, [f"env.sim.timestep={timestep}"])
+    env_cfg = evaluation_config(load_env_config(cfg.env, [f"env.sim.timestep={timestep}"]))
 
     def actor(td: Any) -> Any:
         obs = vn.normalize_obs(flat(td, POLICY_KEYS))
