@@ -102,3 +102,17 @@ def test_other_action_types(action_type: str) -> None:
         torch.testing.assert_close(out["policy", "qd"], torch.full((2, 3), 1.5))
     else:
         torch.testing.assert_close(out["policy", "qdd"], torch.full((2, 3), 20.0))
+
+
+def test_braking_rows_follow_the_brake_law_at_every_substep() -> None:
+    from np_throw.envs.transforms import brake
+
+    x = torch.zeros(2, 3, 3, dtype=torch.float64)
+    x[:, 1] = torch.tensor([2.0, -1.0, 0.5])  # moving
+    u = torch.full((2, 3), 50.0, dtype=torch.float64)
+    cmd = integrate(x, u, 0.002, 25, 3.0, 40.0, "jerk", torch.tensor([False, True]), 20.0, 150.0)
+    assert torch.equal(cmd[0, :, 3], u[0].expand(25, 3))  # the held action
+    prev = torch.cat([x[1:, None, :3], cmd[1:, :-1, :3]], 1)[0]  # the state before each substep
+    law = brake(prev[:, 1], prev[:, 2], 150.0, 20.0) * 150.0
+    assert torch.allclose(cmd[1, :, 3], law)
+    assert bool((cmd[1, -1, 1].abs() < x[1, 1].abs()).all())  # every joint slower by the step's end

@@ -333,3 +333,19 @@ def test_each_braked_stream_ends_at_rest_whatever_the_others_do():
     slow, fast = upsample(q0, actions, env_cfg, plan)
     assert np.abs(slow.qd[-1]).max() == 0 and np.abs(slow.qdd[-1]).max() == 0
     assert np.abs(fast.qd[-1]).max() > plan.rest_speed  # still moving: the gate refuses it
+
+
+def test_a_stream_braked_when_clear_is_still_the_simulated_command():
+    """env.task.brake_when_clear: the integrator brakes from the clearance on, at every substep,
+    and the exported stream repeats it."""
+    res = plan_throw(CHECKPOINT, (2.0, 0.15), PRESETS["wood_block"], plan=PlanConfig(candidates=3),
+                     overrides=["env.task.brake_when_clear=true"])
+    every = int(round(1 / (res.env_cfg.sim.timestep * res.plan_cfg.rate)))
+    for c in res.candidates:
+        assert c.outcome["brake_step"] >= 0 and c.outcome["clear"]
+        q = ur_to_planar(c.trajectory.q, res.plan_cfg)
+        k = np.arange(1, len(c.sim_time) // every + 1)
+        assert np.abs(q[k] - c.q_ref_sim[every * k - 1]).max() < 1e-6
+        moving = np.abs(c.trajectory.qd).max(1) >= 0.05
+        settle = c.trajectory.time[np.nonzero(moving)[0][-1] + 1] - c.outcome["release_time"]
+        assert 0 < settle < 0.6  # the braking law at 20 / s, not the policy's own motion

@@ -108,10 +108,11 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
     """One deterministic episode per env over the whole horizon; returns its configuration,
     outcome (frozen at the episode's end) and arm motion (``np_throw.motion``) per row.
 
-    Once an env's episode has ended (with ``task.brake_when_clear``: once its object is clear of
-    the tray) its arm brakes (``np_throw.envs.scripted.brake``) for the rest of the horizon, as a
-    planned stream does. ``actions``: when a list, each step's action
-    [N, J] (the policy's, then the braking) is appended to it (planning needs the full command).
+    Once an env's episode has ended its arm brakes (``np_throw.envs.scripted.brake``) for the
+    rest of the horizon, as a planned stream does; with ``task.brake_when_clear`` the integrator
+    brakes from the step its object is clear (column ``brake_step``, -1: never). ``actions``:
+    when a list, each step's action [N, J] (the policy's, then the braking) is appended to it
+    (planning needs the full command, and ``brake_step``).
     """
     base = env.base_env
     if init:
@@ -124,15 +125,18 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
     steps = torch.zeros(n, dtype=torch.long)
     jerk_limit, dt = base.cfg.robot.jerk_limit, base.policy_dt
     brake_clear = base.cfg.task.brake_when_clear
+    brake_step = torch.full((n,), -1)  # the first step the integrator braked (task.brake_when_clear)
     qd, qdd = [], [td["integrator", "x"][:, 2].cpu().double()]
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(base.cfg.task.horizon):
+        for k in range(base.cfg.task.horizon):
             x = td["integrator", "x"]
             td = actor(td)
-            braking = finished | (td["outcome", "clear"].squeeze(-1).cpu() > 0.5) if brake_clear else finished
-            if braking.any():
+            if brake_clear:  # from here on the integrator brakes (whatever the action)
+                clear = td["outcome", "clear"].squeeze(-1).cpu() > 0.5
+                brake_step = torch.where(clear & (brake_step < 0), k, brake_step)
+            if finished.any():
                 stop = brake(x[:, 1], x[:, 2], jerk_limit).to(td["action"].dtype)
-                td["action"] = torch.where(braking[:, None].to(stop.device), stop, td["action"])
+                td["action"] = torch.where(finished[:, None].to(stop.device), stop, td["action"])
             if actions is not None:
                 actions.append(td["action"].detach().cpu().clone())
             td = env.step(td)
@@ -156,6 +160,7 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
         else:
             rows[key] = v.numpy()
     rows["episode_steps"] = steps.numpy()
+    rows["brake_step"] = brake_step.numpy()
     acc = torch.stack(qdd, 1).numpy()
     rows.update(arm_motion(torch.stack(qd, 1).numpy(), np.diff(acc, axis=1) / dt, dt, rows["release_time"],
                            rows["released"] > 0.5, base.cfg.task.rest_speed))

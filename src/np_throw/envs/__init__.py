@@ -26,7 +26,8 @@ def make_integrator(cfg: EnvConfig, joint_index: list[int], dt: float | None = N
     step = cfg.sim.timestep if dt is None else dt
     n_sub = int(round(1.0 / (cfg.sim.policy_rate * step)))
     return JerkIntegrator(dt=step, n_sub=n_sub, jerk_limit=r.jerk_limit, qd_limit=r.qd_limit,
-                          qdd_limit=r.qdd_limit, joint_index=joint_index, action_type=cfg.task.action_type)
+                          qdd_limit=r.qdd_limit, joint_index=joint_index, action_type=cfg.task.action_type,
+                          brake_omega=cfg.task.brake_omega if cfg.task.brake_when_clear else None)
 
 
 def make_env(cfg: EnvConfig | str | Path | dict | None = None, num_envs: int = 16, seed: int | None = 0,

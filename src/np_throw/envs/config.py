@@ -347,6 +347,7 @@ class TaskConfig:
     # its ballistic flight from there (exact without drag), so no frames go to the flight and the
     # braking; needs brake_when_clear. Evaluations always simulate the flight (evaluation_config)
     clear_steps: int = 1  # whole policy steps off the tray that make the object clear
+    brake_omega: float = 20.0  # 1/s, that braking law j = -(2 w qdd + w^2 qd), at every substep
     thrown_on_arm: bool = True  # the object touching the arm counts as thrown (the paper's flag:
     # no contact with the tray). false: it does not, so an object resting on the arm earns no
     # live term and the exploit above pays nothing without ending the episode on every touch
@@ -360,6 +361,9 @@ class TaskConfig:
         check(self.obs_history >= 1, "env.task.obs_history", f"must be >= 1, got {self.obs_history}")
         check(self.rest_speed > 0 and self.rest_acc > 0, "env.task.rest_speed", "rest_speed and rest_acc must be > 0")
         check(self.clear_steps >= 1, "env.task.clear_steps", f"must be >= 1, got {self.clear_steps}")
+        check(self.brake_omega > 0, "env.task.brake_omega", f"must be > 0, got {self.brake_omega}")
+        check(self.action_type == "jerk" or not self.brake_when_clear, "env.task.brake_when_clear",
+              "needs env.task.action_type: jerk")
         check(self.brake_when_clear or not self.end_when_clear, "env.task.end_when_clear",
               "needs env.task.brake_when_clear: true (a policy trained to stop at the clearance must not act after it)")
         check(0.0 < self.obs_norm_decay <= 1.0, "env.task.obs_norm_decay",

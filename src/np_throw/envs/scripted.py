@@ -17,6 +17,8 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
+from np_throw.envs.transforms import brake
+
 SEGMENT_STEPS = 3
 BRAKE_STEPS = 24  # policy steps of braking the scripts run after a profile
 # normalized jerk per segment (rows) and joint (shoulder_lift, elbow, wrist_1)
@@ -26,11 +28,6 @@ THROW_SEGMENTS = torch.tensor([
     [-0.66, -0.7, 0.08],
     [-0.16, 0.14, -0.01],
 ])
-
-
-def brake(qd: torch.Tensor, qdd: torch.Tensor, jerk_limit: float, omega: float = 8.0) -> torch.Tensor:
-    """Normalized jerk that brings qd and qdd to zero: j = -(2 w qdd + w^2 qd), clipped."""
-    return (-(2 * omega * qdd + omega**2 * qd) / jerk_limit).clamp(-1.0, 1.0)
 
 
 def segment_action(step: int, segments: torch.Tensor, qd: torch.Tensor, qdd: torch.Tensor,

@@ -28,6 +28,7 @@ COMMAND_KEY = "command"
 ACTION_DTYPE = torch.float32  # the action and command specs' dtype
 POLICY_STATE_KEYS = (("policy", "q"), ("policy", "qd"), ("policy", "qdd"))
 LAST_ACTION_KEY = ("policy", "last_action")
+CLEAR_KEY = ("outcome", "clear")  # the base env's flag: the object is clear of the tray
 
 
 def transition_matrices(dt: float, n_joints: int,
@@ -44,8 +45,14 @@ def transition_matrices(dt: float, n_joints: int,
     return a, b
 
 
+def brake(qd: torch.Tensor, qdd: torch.Tensor, jerk_limit: float, omega: float = 8.0) -> torch.Tensor:
+    """Normalized jerk that brings qd and qdd to zero: j = -(2 w qdd + w^2 qd), clipped."""
+    return (-(2 * omega * qdd + omega**2 * qd) / jerk_limit).clamp(-1.0, 1.0)
+
+
 def integrate(x: torch.Tensor, u: torch.Tensor, dt: float, n_sub: int, qd_limit: float, qdd_limit: float,
-              action_type: str = "jerk") -> torch.Tensor:
+              action_type: str = "jerk", braking: torch.Tensor | None = None, brake_omega: float = 0.0,
+              jerk_limit: float = 1.0) -> torch.Tensor:
     """Hold ``u`` (physical units) over n_sub substeps of dt from state ``x`` [..., 3, J].
 
     Returns the command trajectory [..., n_sub, 4, J]: q, qd, qdd and the jerk (the commanded
@@ -53,11 +60,16 @@ def integrate(x: torch.Tensor, u: torch.Tensor, dt: float, n_sub: int, qd_limit:
     clipping qd and qdd to +-limits each substep (the module docstring says what happens at
     the velocity limit).
     For "acceleration" u is qdd, for "velocity" u is qd (each then held).
+    ``braking`` (bool [...], jerk actions only): rows whose jerk is instead the braking law
+    ``brake(qd, qdd, jerk_limit, brake_omega)``, evaluated at every substep.
     """
     q, qd, qdd = x.unbind(-2)
     out = []
+    held = u
     for _ in range(n_sub):
         q_prev, qd_prev, qdd_prev = q, qd, qdd
+        if braking is not None:
+            u = torch.where(braking[..., None], brake(qd, qdd, jerk_limit, brake_omega) * jerk_limit, held)
         if action_type == "jerk":
             q = q + dt * qd + 0.5 * dt**2 * qdd + dt**3 / 6 * u
             qd = qd + dt * qdd + 0.5 * dt**2 * u
@@ -95,13 +107,18 @@ class JerkIntegrator(Transform):
         joint_index: which of the base env's joints the action drives (its indices into
             ``("critic", "joint_pos")``), used to seed the state at reset.
         action_type: jerk | acceleration | velocity; the action scale is the matching limit.
+        brake_omega: when given (jerk actions), envs whose object is clear of the tray
+            (``("outcome", "clear")`` of the step's input) ignore the action and brake to rest,
+            ``brake`` at every substep (``env.task.brake_when_clear``).
     """
 
     def __init__(self, dt: float, n_sub: int, jerk_limit: float, qd_limit: float, qdd_limit: float,
                  joint_index: list[int], action_type: str = "jerk",
-                 init_key: tuple[str, str] = ("critic", "joint_pos")):
+                 init_key: tuple[str, str] = ("critic", "joint_pos"), brake_omega: float | None = None):
         if action_type not in ACTION_TYPES:
             raise ValueError(f"action_type must be one of {ACTION_TYPES}, got {action_type!r}")
+        if brake_omega is not None and (action_type != "jerk" or brake_omega <= 0):
+            raise ValueError(f"brake_omega needs jerk actions and a value > 0, got {brake_omega} ({action_type})")
         if dt <= 0 or n_sub < 1:
             raise ValueError(f"dt must be > 0 and n_sub >= 1, got dt={dt}, n_sub={n_sub}")
         super().__init__(in_keys=[], out_keys=[])
@@ -111,6 +128,7 @@ class JerkIntegrator(Transform):
         self.joint_index = list(joint_index)
         self.n_joints = len(self.joint_index)
         self.init_key = init_key
+        self.brake_omega = brake_omega
         self.scale = {"jerk": self.jerk_limit, "acceleration": self.qdd_limit, "velocity": self.qd_limit}[action_type]
 
     # ------------------------------------------------------------ data
@@ -128,15 +146,25 @@ class JerkIntegrator(Transform):
         tensordict.set("action", action)
         x = tensordict.get(STATE_KEY)
         u = action.to(x.dtype).clamp(-1, 1) * self.scale
-        cmd = integrate(x, u, self.dt, self.n_sub, self.qd_limit, self.qdd_limit, self.action_type)
+        cmd = integrate(x, u, self.dt, self.n_sub, self.qd_limit, self.qdd_limit, self.action_type,
+                        self.braking(tensordict), self.brake_omega or 0.0, self.jerk_limit)
         tensordict.set(COMMAND_KEY, cmd.to(ACTION_DTYPE))
         return tensordict
+
+    def braking(self, tensordict: TensorDictBase) -> torch.Tensor | None:
+        """The envs that brake this step (bool [...]), or None when none can."""
+        clear = tensordict.get(CLEAR_KEY, None) if self.brake_omega is not None else None
+        return None if clear is None else clear.squeeze(-1) > 0.5
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         cmd = tensordict.get(COMMAND_KEY)
         x = cmd[..., -1, :3, :].to(tensordict.get(STATE_KEY).dtype)
         next_tensordict.set(STATE_KEY, x)
-        self._write_obs(next_tensordict, x, tensordict.get("action").clamp(-1, 1))  # what was applied
+        applied = tensordict.get("action").clamp(-1, 1)
+        braking = self.braking(tensordict)
+        if braking is not None:  # the braked envs' mean jerk over the step
+            applied = torch.where(braking[..., None], cmd[..., 3, :].mean(-2) / self.scale, applied)
+        self._write_obs(next_tensordict, x, applied)  # what was applied
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:

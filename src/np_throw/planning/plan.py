@@ -210,7 +210,7 @@ def simulate(policy: Policy, targets: np.ndarray, objects: np.ndarray, objects_o
     df = run_episodes(env, actor, init, actions=actions)
     acts = torch.stack(actions, 1).double().numpy()  # [N, S, J]
     q_init = base.initial_joints.numpy()
-    trajs = upsample(q_init, acts, base.cfg, plan, base.active)
+    trajs = upsample(q_init, acts, base.cfg, plan, base.active, df["brake_step"].to_numpy())
     log = base.substep_log()
     obj_pos, ee, q_ref, failed = log.obj_pos, log.ee_speed, log.q_ref, log.failed.any(1)
     t_sim = (np.arange(obj_pos.shape[1]) + 1) * base.dt

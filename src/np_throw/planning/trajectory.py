@@ -20,7 +20,7 @@ from np_throw.ur5e import Trajectory, planar_to_ur, rates_to_ur
 
 
 def upsample(q0: np.ndarray, actions: np.ndarray, env_cfg: EnvConfig, plan: PlanConfig,
-             active: list[int] | None = None) -> list[Trajectory]:
+             active: list[int] | None = None, brake_from: np.ndarray | None = None) -> list[Trajectory]:
     """The command streams of normalized actions [N, S, J] from rest at planar joints ``q0``
     [N, 3], sampled at ``plan.rate``, then braked to rest.
 
@@ -32,7 +32,9 @@ def upsample(q0: np.ndarray, actions: np.ndarray, env_cfg: EnvConfig, plan: Plan
     policy's steps the braking law j = -(2 w qdd + w^2 qd) (``plan.brake_omega``, within the
     jerk limit) runs until every joint is below ``plan.rest_speed``, at most ``plan.brake_time``.
     ``active``: planar indices the actions drive (default ``env_cfg.robot.active_joints``); the
-    others hold ``q0``. Samples start at t = 0 (the rest state); joints in UR order.
+    others hold ``q0``. ``brake_from`` [N]: the policy step from which each stream's integrator
+    brakes instead (``env.task.brake_when_clear``; run_episodes's ``brake_step``, -1: never).
+    Samples start at t = 0 (the rest state); joints in UR order.
     """
     q0 = np.asarray(q0, dtype=np.float64)
     if q0.ndim != 2 or q0.shape[1] != 3:
@@ -51,8 +53,13 @@ def upsample(q0: np.ndarray, actions: np.ndarray, env_cfg: EnvConfig, plan: Plan
     x = torch.zeros(n, 3, j, dtype=torch.float64)
     x[:, 0] = torch.as_tensor(q0[:, active])
     chunks = [torch.cat([x, torch.zeros(n, 1, j, dtype=torch.float64)], 1)[:, None]]  # t = 0: at rest
-    for u in (torch.as_tensor(a).clamp(-1, 1) * integ.scale).unbind(1):
-        cmd = integrate(x, u, integ.dt, integ.n_sub, integ.qd_limit, integ.qdd_limit, integ.action_type)
+    start = torch.full((n,), -1) if brake_from is None else torch.from_numpy(np.array(brake_from, dtype=np.int64))
+    if start.shape != (n,):
+        raise ValueError(f"brake_from: expected shape ({n},), got {tuple(start.shape)}")
+    for k, u in enumerate((torch.as_tensor(a).clamp(-1, 1) * integ.scale).unbind(1)):
+        braking = (start >= 0) & (k >= start) if integ.brake_omega is not None else None
+        cmd = integrate(x, u, integ.dt, integ.n_sub, integ.qd_limit, integ.qdd_limit, integ.action_type,
+                        braking, integ.brake_omega or 0.0, integ.jerk_limit)
         chunks.append(cmd)
         x = cmd[:, -1, :3].float().double()  # the env keeps its command (and so its state) in float32
     chunks += _brake(x, integ, plan)
