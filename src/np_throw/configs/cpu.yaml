@@ -16,6 +16,8 @@ env:
     jerk: -0.001
   task:
     end_at_rest: true      # after the outcome, the episode runs until the arm is at rest
+    brake_when_clear: true # once the object is clear of the tray the arm brakes to rest (not the policy)
+    end_when_clear: true   # and the training episode ends there, graded by the ballistic flight
 train:
   num_envs: 1024           # what two cores step at a useful rate
   total_frames: 37486592   # 572 iterations of 1024 x 64 frames
