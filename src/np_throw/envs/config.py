@@ -7,7 +7,6 @@ units are SI (m, kg, s, rad).
 
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -342,7 +341,7 @@ class TaskConfig:
     rest_acc: float = 1.0  # rad/s^2
     brake_when_clear: bool = False  # not in the paper: the policy acts until the object is clear of
     # the tray (off it for clear_steps whole policy steps); from then on the arm brakes to rest by
-    # the law of np_throw.envs.scripted.brake, in every rollout (evaluate, plan, export)
+    # the law of np_throw.envs.transforms.brake, in every rollout (evaluate, plan, export)
     end_when_clear: bool = False  # training: the episode ends once the object is clear, graded by
     # its ballistic flight from there (exact without drag), so no frames go to the flight and the
     # braking; needs brake_when_clear. Evaluations always simulate the flight (evaluation_config)
@@ -418,8 +417,4 @@ def load_env_config(
 def evaluation_config(cfg: EnvConfig) -> EnvConfig:
     """The env an evaluation runs: ``cfg`` with every flight simulated to its real outcome
     (``task.end_when_clear`` off; the arm still brakes once the object is clear)."""
-    if not cfg.task.end_when_clear:
-        return cfg
-    out = copy.deepcopy(cfg)
-    out.task.end_when_clear = False
-    return out.validate()
+    return load_env_config(cfg, ["env.task.end_when_clear=false"]) if cfg.task.end_when_clear else cfg
