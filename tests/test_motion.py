@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from np_throw.checkpoint import SHIPPED_POLICY
 from np_throw.motion import arm_motion
 
 DT = 0.05
@@ -43,7 +44,7 @@ def test_rms_jerk_before_and_after_the_release() -> None:
 def test_evaluate_reports_the_motion(tmp_path: Path) -> None:
     from np_throw.evaluate import evaluate
 
-    ck = Path(__file__).resolve().parents[1] / "checkpoints" / "cpu_seed0.pt"
+    ck = Path(__file__).resolve().parents[1] / SHIPPED_POLICY
     s = evaluate(ck, num_configs=16, seed=1, out=tmp_path, progress=False)
     assert 0 < s["median_settle_time_s"] <= s["p95_settle_time_s"] < 3.2
     assert s["median_rms_jerk_before_release"] > 0 and 0 <= s["settled_rate"] <= 1

@@ -9,13 +9,14 @@ import pandas as pd
 import pytest
 import torch
 
+from np_throw.checkpoint import SHIPPED_POLICY
 from np_throw.config import ConfigError
 from np_throw.evaluate import evaluate
 from np_throw.numerics import FAST_RATIO, MIN_WORK_S, Numerics, probe, resolve
 from np_throw.train_config import load_config
 
 ROOT = Path(__file__).resolve().parents[1]
-CHECKPOINT = ROOT / "checkpoints" / "cpu_seed0.pt"
+CHECKPOINT = ROOT / SHIPPED_POLICY
 
 
 def test_auto_picks_the_faster_dtype_of_the_probe(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -66,9 +67,9 @@ def test_the_run_records_its_numerics(tmp_path: Path) -> None:
 
 
 def test_a_policy_evaluates_the_same_in_both_dtypes(tmp_path: Path) -> None:
-    """The shipped policy (trained with bfloat16 inner layers) on 256 configurations, deterministic:
-    float32 and bfloat16 agree within 3 points of success, 5 cm of mean error and 3 % of episodes
-    changing outcome (measured: 93.3 / 93.0 % on 1024, 0.9 % changing, at the basket's rim)."""
+    """The shipped policy on 256 configurations, deterministic: float32 and bfloat16 inner layers
+    agree within 3 points of success, 5 cm of mean error and 3 % of episodes changing outcome
+    (the earlier bfloat16-trained policy: 93.3 / 93.0 % on 1024, 0.9 % changing, at the basket's rim)."""
     runs = {dt: evaluate(CHECKPOINT, num_configs=256, seed=11, batch=256, progress=False, matmul_dtype=dt,
                          out=tmp_path / dt) for dt in ("float32", "bfloat16")}
     assert runs["float32"]["matmul_dtype"] == "float32" and runs["bfloat16"]["matmul_dtype"] == "bfloat16"

@@ -12,6 +12,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from np_throw.checkpoint import SHIPPED_POLICY
 from np_throw.envs.config import load_env_config
 from np_throw.planning.config import PlanConfig, SafetyConfig
 from np_throw.planning.geometry import ThrowGeometry
@@ -21,7 +22,7 @@ from np_throw.planning.safety import SafetyError, check_clearance, check_ee_spee
 from np_throw.ur5e import TRAJECTORY_COLUMNS, Trajectory, planar_to_ur, read_trajectory, ur_to_planar
 
 ROOT = Path(__file__).resolve().parents[1]
-CHECKPOINT = ROOT / "checkpoints" / "cpu_seed0.pt"
+CHECKPOINT = ROOT / SHIPPED_POLICY
 PLAN = PlanConfig()
 HOME = np.array([-math.pi / 4, math.pi / 2, -math.pi / 4])
 
@@ -181,10 +182,24 @@ def test_the_default_model_is_the_papers_wrist():
     assert PlanConfig(ur_offset=[0.0, 0.0, 0.1]).for_wrist("flipped").ur_offset == [0.0, 0.0, 0.1]  # set: kept
 
 
-def test_a_checkpoint_from_before_the_wrist_option_is_the_flipped_model():
+def test_a_checkpoint_from_before_the_wrist_option_is_the_flipped_model(tmp_path):
+    """A run saved before a field existed is read with the value it had, not today's default."""
+    import torch
+
+    from np_throw.checkpoint import LEGACY_VALUES
     from np_throw.rollout import Policy
 
-    assert Policy(CHECKPOINT).cfg.env.robot.wrist == "flipped"
+    ck = torch.load(CHECKPOINT, weights_only=False)
+    assert Policy(CHECKPOINT).cfg.env.robot.wrist == ck["config"]["env"]["robot"]["wrist"] == "paper"
+    for path, key in LEGACY_VALUES:
+        section = ck["config"]
+        for name in path:
+            section = section[name]
+        del section[key]
+    torch.save(ck, tmp_path / "old.pt")
+    old = Policy(tmp_path / "old.pt").cfg
+    assert old.env.robot.wrist == "flipped" and old.train.action_dist == "tanh_normal"
+    assert old.train.critic_lr is None and old.train.value_norm is False
 
 
 # ------------------------------------------------------------------ a real plan (shared, small)
@@ -247,7 +262,7 @@ def test_export_layout(result, tmp_path):
     for key in ("success", "crossing_error_m", "release_time_s", "release_velocity_m_s", "max_ee_speed_m_s",
                 "throw_time_s", "min_clearance_m"):
         assert key in s["predicted"]
-    assert len(s["config_hash"]) == 16 and s["policy"]["checkpoint"].endswith("cpu_seed0.pt")
+    assert len(s["config_hash"]) == 16 and s["policy"]["checkpoint"].endswith(Path(SHIPPED_POLICY).name)
 
 
 def test_export_refuses_when_nothing_passed(result, tmp_path):

@@ -18,7 +18,7 @@ import pandas as pd
 import pytest
 import torch
 
-from np_throw.checkpoint import CheckpointError
+from np_throw.checkpoint import SHIPPED_POLICY, CheckpointError
 from np_throw.config import ConfigError
 from np_throw.deploy.__main__ import kinematic_gate, planned_wrist
 from np_throw.deploy.__main__ import main as deploy
@@ -35,7 +35,7 @@ from np_throw.train_config import load_config
 from np_throw.ur5e import Trajectory, read_trajectory, write_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
-CHECKPOINT = ROOT / "checkpoints" / "cpu_seed0.pt"
+CHECKPOINT = ROOT / SHIPPED_POLICY
 TINY = str(ROOT / "configs" / "tiny.yaml")
 
 

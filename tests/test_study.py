@@ -9,12 +9,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from np_throw.checkpoint import SHIPPED_POLICY
 from np_throw.envs.config import OBJECT_FIELDS, load_env_config
 from np_throw.study import __main__ as study_cli
 from np_throw.study import generalization, sensitivity
 from np_throw.study.cells import Cell, cell_table, model_overrides, summarize_cells
 
-CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "cpu_seed0.pt"
+CHECKPOINT = Path(__file__).resolve().parents[1] / SHIPPED_POLICY
 
 
 def test_sensitivity_cells_observe_one_field_only():

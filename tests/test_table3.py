@@ -6,10 +6,11 @@ from pathlib import Path
 
 import pandas as pd
 
+from np_throw.checkpoint import SHIPPED_POLICY
 from np_throw.planning.config import PlanConfig
 from np_throw.planning.table3 import OBJECTS, PAPER, TARGETS, table3
 
-CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "cpu_seed0.pt"
+CHECKPOINT = Path(__file__).resolve().parents[1] / SHIPPED_POLICY
 
 
 def test_table3_small(tmp_path):

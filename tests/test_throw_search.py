@@ -10,6 +10,7 @@ from pathlib import Path
 import pandas as pd
 import torch
 
+from np_throw.checkpoint import SHIPPED_POLICY
 from np_throw.evaluate import evaluate
 from np_throw.rollout import read_configs
 
@@ -82,7 +83,7 @@ def test_clone_fits_the_demonstrations_and_writes_an_evaluable_checkpoint(tmp_pa
     table["search_success"] = True  # clone them whatever the tiny search found
     table.to_csv(demos, index=False)
     out = tmp_path / "cloned.pt"
-    res = script("np_throw.tools.clone_throws", "--checkpoint", "checkpoints/cpu_seed0.pt", "--demos", str(demos),
+    res = script("np_throw.tools.clone_throws", "--checkpoint", SHIPPED_POLICY, "--demos", str(demos),
                  "--out", str(out), "--epochs", "20", "--lr", "1e-3", "--keep-envs", "4")
     assert res.returncode == 0, res.stderr[-3000:]
     errors = [float(line.split("demo action error ")[1].split(",")[0]) for line in res.stdout.splitlines()
@@ -92,7 +93,7 @@ def test_clone_fits_the_demonstrations_and_writes_an_evaluable_checkpoint(tmp_pa
     assert summary["num_configs"] == 4
     table["search_success"] = False
     table.to_csv(demos, index=False)
-    res = script("np_throw.tools.clone_throws", "--checkpoint", "checkpoints/cpu_seed0.pt", "--demos", str(demos),
+    res = script("np_throw.tools.clone_throws", "--checkpoint", SHIPPED_POLICY, "--demos", str(demos),
                  "--out", str(out))
     assert res.returncode != 0 and "no successful demonstration" in res.stderr
 

@@ -3,8 +3,9 @@
 The deterministic policy (the Gaussian's mean, clipped by the env) runs one 64-step episode on
 each of ``--num-configs`` fresh configurations from the Table I ranges of the checkpoint's
 config (``env.*`` overrides change them), or on the rows of ``--configs CSV`` (columns
-q1 q2 q3 r_t z_t mass width height mu_s mu_k, and optionally the observed *_obs fields).
-The observation normalization is frozen at its trained statistics; after an episode's end the
+q1 q2 q3 r_t z_t mass width height mu_s mu_k, and optionally the observed *_obs fields), at the
+physics step of the run's own evaluations (``train.eval_timestep``; ``env.sim.timestep=...`` sets
+another). The observation normalization is frozen at its trained statistics; after an episode's end the
 arm brakes, as a planned stream does. Writes ``DIR/summary.json`` and ``DIR/episodes.csv`` (one
 row per configuration: its parameters, outcome and arm motion, ``np_throw.motion``: settle time
 after the release, RMS commanded jerk before and after it) and prints a short summary.

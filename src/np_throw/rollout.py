@@ -40,13 +40,18 @@ OBS_COLUMNS = [f"{f}_obs" for f in OBJECT_FIELDS]
 
 
 class Policy:
-    """A trained actor with its env settings and frozen normalization statistics."""
+    """A trained actor with its env settings and frozen normalization statistics, at the physics
+    step its run evaluated at (``train.eval_timestep``, where set; ``at_eval_timestep=False``: the
+    one it trained at) unless ``overrides`` name one."""
 
-    def __init__(self, checkpoint: str | Path, overrides: list[str] | None = None, matmul_dtype: str | None = None):
+    def __init__(self, checkpoint: str | Path, overrides: list[str] | None = None, matmul_dtype: str | None = None,
+                 at_eval_timestep: bool = True):
         path = Path(checkpoint)
         self.ck = read_checkpoint(path)
         check_sections(overrides, ("env",), "a trained policy")
-        data = apply_overrides(copy.deepcopy(self.ck["config"]), list(overrides or []))
+        eval_dt = (self.ck["config"].get("train") or {}).get("eval_timestep") if at_eval_timestep else None
+        at_eval = [] if eval_dt is None else [f"env.sim.timestep={eval_dt}"]
+        data = apply_overrides(copy.deepcopy(self.ck["config"]), at_eval + list(overrides or []))
         try:
             self.cfg: Config = config_from_dict(data)
         except ConfigError as err:

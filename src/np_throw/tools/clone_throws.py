@@ -69,7 +69,7 @@ def main() -> None:
     table = table[table["search_success"].astype(bool)].reset_index(drop=True)
     if table.empty:
         raise SystemExit(f"{args.demos}: no successful demonstration to clone")
-    pol = Policy(args.checkpoint)
+    pol = Policy(args.checkpoint, at_eval_timestep=False)  # the demonstrations' and the training's physics
     obs, act = record_demos(pol, table, args.seed)
     actor, own = record_own(pol, args.keep_envs, pol.cfg.env.task.horizon, args.seed + 1)
     head = actor.module[0].module

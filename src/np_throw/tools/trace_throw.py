@@ -1,6 +1,6 @@
 """One deterministic throw of a checkpoint, step by step: ``python -m np_throw.tools.trace_throw``.
 
-    python -m np_throw.tools.trace_throw --checkpoint checkpoints/cpu_seed0.pt --target 3.0 0.25
+    python -m np_throw.tools.trace_throw --checkpoint checkpoints/cpu_seed1.pt --target 3.0 0.25
 
 Prints, per 20 Hz policy step, the action, the commanded joint velocities, the tray pitch,
 the tray's and the object's world velocity (x, z and speed), their positions, whether the
@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from np_throw.checkpoint import SHIPPED_POLICY
 from np_throw.cli import run_main
 from np_throw.rollout import Policy
 
@@ -24,7 +25,7 @@ from np_throw.rollout import Policy
 def main() -> None:
     """Run one throw and print its trace."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--checkpoint", default="checkpoints/cpu_seed0.pt")
+    ap.add_argument("--checkpoint", default=SHIPPED_POLICY)
     ap.add_argument("--target", type=float, nargs=2, default=[3.0, 0.25], metavar=("R", "Z"))
     ap.add_argument("--object", type=float, nargs=5, default=[0.55, 0.125, 0.15, 0.6, 0.6],
                     metavar=("MASS", "WIDTH", "HEIGHT", "MU_S", "MU_K"))

@@ -1,6 +1,6 @@
 env:
   sim:
-    timestep: 0.001
+    timestep: 0.002
     policy_rate: 20.0
     integrator: implicitfast
     nthread: 0
@@ -9,6 +9,9 @@ env:
     impratio: 1.0
     noslip_iterations: 0
     cone: elliptic
+    solver: newton
+    iterations: 100
+    tolerance: 1.0e-08
     solref:
     - 0.01
     - 1.5
@@ -68,6 +71,7 @@ env:
     - -0.7853981633974483
     - 1.5707963267948966
     - -0.7853981633974483
+    wrist: paper
     effects: []
   tray:
     size:
@@ -122,19 +126,26 @@ env:
     - 0.7853981633974483
     - 0.7853981633974483
   reward:
-    live_thrown: 10.0
+    live_thrown: 0.0
     position_error: -1.0
     velocity_to_target: 10.0
     success: 100.0
-    joint_vel: -100.0
-    joint_acc: -0.1
-    jerk: -0.01
+    joint_vel: -3.0
+    joint_acc: -0.01
+    jerk: -0.001
     crossing: 300.0
     landing: 0.0
+    outcome: 200.0
+    throw_progress: 100.0
     landing_kernel_a: 1.0
+    outcome_kernel_a: 2.0
     kernel_a: 4.0
-    scale_penalties_by_success: true
-    after_release_only: []
+    scale_penalties_by_success: false
+    scale_penalties_by_success_rate: true
+    after_release_only:
+    - velocity_to_target
+    - position_error
+    after_decision_only: []
   task:
     horizon: 64
     success_radius: 0.25
@@ -142,12 +153,19 @@ env:
     obs_history: 1
     obs_norm_decay: 1.0
     end_on_arm_contact: true
-    thrown_on_arm: false
+    end_at_rest: true
+    rest_speed: 0.05
+    rest_acc: 1.0
+    brake_when_clear: true
+    end_when_clear: true
+    clear_steps: 1
+    brake_omega: 20.0
+    thrown_on_arm: true
 train:
   num_envs: 1024
   horizon: 64
-  total_frames: 100000000
-  max_wall_time_s: 17141.0
+  total_frames: 37486592
+  max_wall_time_s: 7200.0
   actor_hidden:
   - 256
   - 256
@@ -156,7 +174,10 @@ train:
   - 256
   - 256
   - 128
-  init_log_std: 0.0
+  init_log_std: -1.0
+  action_dist: normal
+  bounds_coef: 0.001
+  bounds_soft: 1.1
   lr: 0.001
   lr_schedule: adaptive
   kl_target: 0.008
@@ -167,61 +188,45 @@ train:
   minibatch_size: 16384
   clip: 0.2
   critic_coef: 2.0
+  critic_lr: 0.001
+  critic_max_grad_norm: 1.0
+  value_norm: true
   reward_scale: 1.0
   entropy_coef: 0.0
   gamma: 0.995
   lmbda: 0.95
   max_grad_norm: 1.0
   normalize_advantage: true
-  seed: 0
+  seed: 1
   device: cpu
-  matmul_dtype: bfloat16
+  matmul_dtype: auto
   checkpoint_every: 1
-  snapshot_every: 20
+  snapshot_every: 25
   eval_every: 40
   eval_configs: 1024
   eval_seed: 1000000
-  eval_timestep: null
+  eval_timestep: 0.001
   curriculum: null
   curriculum_threshold: 0.8
   curriculum_step: 0.1
-  reward_schedule:
-  - frames: 8388608
-    set:
-      live_thrown: 0.0
-      after_release_only:
-      - velocity_to_target
-sysid:
-  pos_scale: 0.001
-  vel_scale: 0.01
-  holdout: 0.3
-  min_improvement: 0.1
-  bic_threshold: 10.0
-  max_rounds: 3
-  scan_points: 9
-  throw_scan_points: 33
-  max_iter: 25
-  window: 0.4
-  gain_samples: 128
-  gain_factor: 3.0
-  seed: 0
-  excite:
-    num_trajectories: 13
-    duration: 3.2
-    rate: 500.0
-    amplitude:
-    - 0.1
-    - 0.7
-    segment_time:
-    - 0.15
-    - 1.0
-    centre_spread: 0.25
-    limit_fraction: 0.9
-    jerk_limit: 1000.0
-    seed: 0
-  synthetic:
-    log_rate: 20.0
-    jitter: 0.003
-    noise_q: 5.0e-05
-    noise_qd: 0.001
-    seed: 0
+  target_focus: 0.0
+  target_focus_bins:
+  - 4
+  - 4
+  target_focus_window: 512
+  reward_schedule: []
+  demos:
+    configs: 0
+    file: null
+    segments: 12
+    pop: 32
+    iters: 6
+    warm_pop: 512
+    warm_iters: 12
+    warm_std: 0.3
+    max_error: 0.3
+    pretrain_steps: 300
+    pretrain_lr: 0.001
+    coef: 1.0
+    decay_frames: 5000000
+    batch: 4096
