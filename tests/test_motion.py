@@ -46,6 +46,9 @@ def test_evaluate_reports_the_motion(tmp_path: Path) -> None:
 
     ck = Path(__file__).resolve().parents[1] / SHIPPED_POLICY
     s = evaluate(ck, num_configs=16, seed=1, out=tmp_path, progress=False)
+    assert s["sim_timestep_s"] == 0.001  # trained at 500 Hz, evaluated at its run's train.eval_timestep
+    assert evaluate(ck, num_configs=2, seed=1, progress=False, overrides=["env.sim.timestep=0.002"])["sim_timestep_s"] \
+        == 0.002  # unless the command line names one
     assert 0 < s["median_settle_time_s"] <= s["p95_settle_time_s"] < 3.2
     assert s["median_rms_jerk_before_release"] > 0 and 0 <= s["settled_rate"] <= 1
     import pandas as pd

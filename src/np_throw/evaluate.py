@@ -92,7 +92,8 @@ def evaluate(checkpoint: str | Path, num_configs: int = 4096, seed: int = 0, out
         bar.update(n)
     bar.close()
     df = pd.concat(frames, ignore_index=True)
-    summary = {**summarize(df), "checkpoint": str(pol.path), "seed": seed, "matmul_dtype": pol.used_dtype}
+    summary = {**summarize(df), "checkpoint": str(pol.path), "seed": seed, "matmul_dtype": pol.used_dtype,
+               "sim_timestep_s": pol.cfg.env.sim.timestep}
     if out is not None:
         write_evaluation(df, summary, out)
     return summary

@@ -197,7 +197,7 @@ train:
   lmbda: 0.95
   max_grad_norm: 1.0
   normalize_advantage: true
-  seed: 1
+  seed: 0
   device: cpu
   matmul_dtype: auto
   checkpoint_every: 1
