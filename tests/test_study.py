@@ -12,7 +12,7 @@ import pytest
 from np_throw.checkpoint import SHIPPED_POLICY
 from np_throw.envs.config import OBJECT_FIELDS, load_env_config
 from np_throw.study import __main__ as study_cli
-from np_throw.study import generalization, sensitivity
+from np_throw.study import generalization, sensitivity, uncertainty
 from np_throw.study.cells import Cell, cell_table, model_overrides, summarize_cells
 
 CHECKPOINT = Path(__file__).resolve().parents[1] / SHIPPED_POLICY
@@ -73,3 +73,52 @@ def test_cli_writes_csv_png_md_json(tmp_path, name, n, seeds, episodes):
     assert (tmp_path / f"{name}.png").stat().st_size > 10_000
     assert "python -m np_throw.study" in (tmp_path / f"{name}.md").read_text()
     assert json.loads((tmp_path / f"{name}.json").read_text())["study"] == name
+
+
+def test_uncertainty_cells_put_the_friction_error_within_nu():
+    base = load_env_config("cpu")
+    for c in uncertainty.cells()[:-1]:
+        nu = float(c.name.removeprefix("nu_"))
+        t = cell_table(load_env_config(base, c.overrides), c, 300, seed=2)
+        assert model_overrides(c) == ()  # the estimates' noise shares one env with the others
+        for f in OBJECT_FIELDS:
+            err = (t[f"{f}_obs"] - t[f]).abs()
+            assert err.max() <= (nu if f in uncertainty.FRICTION else 0.0) + 1e-12
+            if f in uncertainty.FRICTION and nu > 0:
+                assert err.max() > 0.8 * nu
+    assert uncertainty.cells()[-1].observe == "mu_k"
+
+
+def test_uncertainty_report_reads_a_sensitive_and_a_robust_policy():
+    """Synthetic: a policy that fails once mu_k is misjudged by more than 0.1 drops, one that always
+    succeeds does not; the sensitivity rows fall off the zero error for the first only."""
+    cfg = load_env_config("cpu")
+    parts = []
+    for c in uncertainty.cells():
+        t = cell_table(load_env_config(cfg, c.overrides), c, 400, seed=1)
+        for policy, ok in (("None", (t["mu_k_obs"] - t["mu_k"]).abs() <= 0.1), ("+-0.3", True)):
+            parts.append(t.assign(cell=c.name, policy=policy, success=ok))
+    rows, _, text, summary = uncertainty.outputs(pd.concat(parts, ignore_index=True), cfg, [1])
+    drops = {d["policy"]: d for d in summary["policies"]}
+    assert drops["None"]["at_0"] == 100.0 and drops["None"]["drop"] > 60 and drops["+-0.3"]["drop"] == 0.0
+    sens = rows[(rows["kind"] == "mu_k_estimate") & (rows["policy"] == "None")]
+    far = sens[(sens["error_hi"] <= -0.2) | (sens["error_lo"] >= 0.2)]
+    assert (far["success_rate"] == 0).all() and sens["success_rate"].max() > 0
+    assert "trained None: 100.0 % at no error" in text
+
+
+def test_uncertainty_cli_compares_checkpoints_by_their_training_noise(tmp_path):
+    import torch
+
+    ck = torch.load(CHECKPOINT, weights_only=False)
+    ck["config"]["env"]["object"]["estimate_noise"] = {"mu_s": 0.3, "mu_k": 0.3}
+    noisy = tmp_path / "noisy.pt"
+    torch.save(ck, noisy)
+    summary = study_cli.main(["uncertainty", "--checkpoint", str(CHECKPOINT), "--checkpoint", str(noisy),
+                              "--out", str(tmp_path / "out"), "--num-configs", "3", "--no-progress"])
+    assert summary["episodes"] == 2 * len(uncertainty.cells()) * 3
+    assert [d["policy"] for d in summary["policies"]] == ["None", "+-0.3"]
+    assert (tmp_path / "out" / "uncertainty.png").stat().st_size > 10_000
+    with pytest.raises(SystemExit):
+        study_cli.main(["sensitivity", "--checkpoint", str(CHECKPOINT), "--checkpoint", str(noisy),
+                        "--out", str(tmp_path / "bad")])

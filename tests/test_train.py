@@ -302,6 +302,33 @@ def test_resume_from_a_checkpoint_without_optimizer_state(tiny_run: Path, tmp_pa
     assert not again.optim.state  # no moments yet
 
 
+def test_init_from_starts_a_new_run_from_another_runs_networks(tiny_run: Path, tmp_path: Path) -> None:
+    """train.init_from (fine-tuning): the networks, observation statistics and learning rate
+    come from the checkpoint, the counters and Adam start afresh; the run trains from there."""
+    from np_throw.train import Trainer
+    from np_throw.train_config import load_config
+
+    ck = torch.load(tiny_run / "latest.pt", weights_only=False)
+    cfg = load_config(ROOT / "configs" / "tiny.yaml", [f"train.init_from={tiny_run / 'latest.pt'}"])
+    fresh = Trainer(load_config(ROOT / "configs" / "tiny.yaml"), tmp_path / "fresh")
+    tuned = Trainer(cfg, tmp_path / "tuned")
+    tuned.start_from(Path(cfg.train.init_from))
+    assert tuned.iteration == 0 and tuned.frames == 0 and not tuned.optim.state
+    assert tuned.lr == ck["lr"] and tuned.optim.param_groups[0]["lr"] == ck["lr"]
+    for name, value in tuned.actor.state_dict().items():
+        assert torch.equal(value, ck["actor"][name])
+    assert any(not torch.equal(v, ck["actor"][k]) for k, v in fresh.actor.state_dict().items())
+    # from the command line, into a run that then trains its own iterations
+    res = run("np_throw.train", "--config", "configs/tiny.yaml", "--run-dir", str(tmp_path / "cli"),
+              f"train.init_from={tiny_run / 'latest.pt'}")
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "started from" in res.stdout
+    assert pd.read_csv(tmp_path / "cli" / "progress.csv")["iteration"].tolist() == [1, 2]
+    bad = run("np_throw.train", "--config", "configs/tiny.yaml", "--run-dir", str(tmp_path / "bad"),
+              f"train.init_from={tmp_path / 'missing.pt'}")
+    assert bad.returncode != 0 and "missing.pt" in bad.stderr
+
+
 def test_periodic_eval_keeps_the_best_evaluated_policy_and_evaluate_repeats_it(tmp_path: Path) -> None:
     from np_throw.train import Trainer
     from np_throw.train_config import load_config

@@ -251,6 +251,20 @@ class Trainer:
             focus.load_state_dict(ck["target_focus"])
         self.apply_reward_schedule()
 
+    def start_from(self, path: Path) -> None:
+        """Start this run's networks, observation statistics and learning rate from the checkpoint
+        at ``path`` (``train.init_from``); the optimizer, counters and random streams stay this run's."""
+        ck = read_checkpoint(path, ("actor", "critic"))
+        load_module_state(self.actor, ck["actor"], path, "actor")
+        load_module_state(self.critic, ck["critic"], path, "critic")
+        vn = vecnorm_of(self.env)
+        if vn is not None and ck.get("vecnorm") is not None:
+            vn.load_state_dict(ck["vecnorm"])
+        self.lr = float(ck.get("lr", self.lr))
+        for group in self.optim.param_groups:
+            group["lr"] = self.lr
+        print(f"started from {path} (iteration {ck.get('iteration', '?')}), lr {self.lr:.2e}", flush=True)
+
     def apply_reward_schedule(self) -> None:
         """Give the env the reward weights of ``train.reward_schedule`` at the frames trained so
         far (the run's ``env.reward`` with every stage reached applied on top)."""
@@ -500,6 +514,8 @@ def resume_trainer(run_dir: Path, overrides: list[str] | None = None) -> Trainer
         print(f"resumed at iteration {trainer.iteration}, {trainer.frames} frames")
     else:
         print(f"{run_dir}: killed before its first checkpoint, starting over from its config.yaml")
+        if cfg.train.init_from is not None:
+            trainer.start_from(Path(cfg.train.init_from))
     for stale in run_dir.glob(f"*{TMP_SUFFIX}"):  # a write the last run did not finish
         stale.unlink()
     trim_progress(run_dir, trainer.iteration)
@@ -550,6 +566,8 @@ def main(argv: list[str] | None = None) -> None:
                 raise ValueError(f"{run_dir} already holds a run: pass --resume or choose another --run-dir")
             run_dir.mkdir(parents=True, exist_ok=True)
             trainer = Trainer(cfg, run_dir)
+            if cfg.train.init_from is not None:
+                trainer.start_from(Path(cfg.train.init_from))
             write_config(trainer)
     except EXPECTED_ERRORS as err:  # bad config, checkpoint, file, disk or permissions
         fail(err)

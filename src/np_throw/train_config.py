@@ -164,6 +164,8 @@ class TrainConfig:
     reward_schedule: list[RewardStage] = field(default_factory=list)  # reward weights by trained
     # frames (e.g. the live term off once the policy throws); [] keeps env.reward throughout
     demos: DemoConfig = field(default_factory=DemoConfig)  # demonstrations to start from (off by default)
+    init_from: str | None = None  # a checkpoint whose networks, observation statistics and learning
+    # rate start this run (fine-tuning, e.g. with friction noise); Adam and the counters start afresh
 
     def validate(self) -> TrainConfig:
         """Raise ConfigError naming the first bad field; return self."""

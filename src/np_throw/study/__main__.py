@@ -7,51 +7,67 @@ import json
 import time
 from pathlib import Path
 
+import pandas as pd
+
 from np_throw.cli import int_list, run_main
 from np_throw.rollout import Policy
 from np_throw.study import __doc__ as STUDY_DOC
-from np_throw.study import generalization, performance, sensitivity
+from np_throw.study import generalization, performance, sensitivity, uncertainty
 from np_throw.study.cells import run_cells
 
-STUDIES = {"performance": performance, "generalization": generalization, "sensitivity": sensitivity}
+STUDIES = {"performance": performance, "generalization": generalization, "sensitivity": sensitivity,
+           "uncertainty": uncertainty}
+MULTI = ("uncertainty",)  # the studies that compare several checkpoints
 # (configurations per cell and seed, seeds): the paper's 3 x 4096 for performance; one seed of the
 # others keeps each study to minutes on 2 cores
-DEFAULTS = {"performance": (4096, [0, 1, 2]), "generalization": (512, [0]), "sensitivity": (2048, [0])}
+DEFAULTS = {"performance": (4096, [0, 1, 2]), "generalization": (512, [0]), "sensitivity": (2048, [0]),
+            "uncertainty": (1024, [0])}
 
 
 def main(argv: list[str] | None = None) -> dict:
     """Run one study; write DIR/<name>.csv, .png, .md, .json and print the markdown."""
     p = argparse.ArgumentParser(description=STUDY_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=sorted(STUDIES))
-    p.add_argument("--checkpoint", type=Path, required=True)
+    p.add_argument("--checkpoint", type=Path, action="append", required=True,
+                   help="the policy; uncertainty takes several (--checkpoint A --checkpoint B ...)")
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--num-configs", type=int, default=None,
                    help="configurations per cell and seed (default: performance 4096, generalization 512, "
-                        "sensitivity 2048)")
+                        "sensitivity 2048, uncertainty 1024)")
     p.add_argument("--seeds", type=int_list, default=None,
                    help="comma-separated, e.g. 0,1,2 (default: performance 0,1,2, the others 0)")
     p.add_argument("--batch", type=int, default=2048, help="simulations per batched env")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("overrides", nargs="*", help="env.key=value, e.g. env.sim.timestep=0.001")
     args = p.parse_args(argv)
+    if len(args.checkpoint) > 1 and args.name not in MULTI:
+        p.error(f"{args.name} studies one --checkpoint (several: {', '.join(MULTI)})")
     study = STUDIES[args.name]
     n = args.num_configs or DEFAULTS[args.name][0]
     args.seeds = args.seeds or DEFAULTS[args.name][1]
     t0 = time.perf_counter()
     cells = study.cells()
-    df = run_cells(args.checkpoint, cells, n, args.seeds, args.batch, args.overrides, progress=not args.no_progress)
-    cfg = Policy(args.checkpoint, args.overrides).cfg.env
+    parts = []
+    for ck in args.checkpoint:
+        part = run_cells(ck, cells, n, args.seeds, args.batch, args.overrides, progress=not args.no_progress)
+        if args.name in MULTI:
+            name = study.label(Policy(ck).cfg.env)
+            part.insert(0, "policy", name if all(q["policy"].iloc[0] != name for q in parts) else f"{name} ({ck})")
+        parts.append(part)
+    df = pd.concat(parts, ignore_index=True)
+    cfg = Policy(args.checkpoint[0], args.overrides).cfg.env
     rows, fig, text, summary = study.outputs(df, cfg, args.seeds)
     wall = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     rows.to_csv(args.out / f"{args.name}.csv", index=False)
     fig.savefig(args.out / f"{args.name}.png", dpi=110)
-    text += (f"\n`python -m np_throw.study {args.name} --checkpoint {args.checkpoint} --num-configs {n} "
+    text += (f"\n`python -m np_throw.study {args.name}{''.join(f' --checkpoint {c}' for c in args.checkpoint)} "
+             f"--num-configs {n} "
              f"--seeds {','.join(map(str, args.seeds))}{''.join(' ' + o for o in args.overrides)}`: "
              f"{len(df)} episodes in {wall:.0f} s.\n")
     (args.out / f"{args.name}.md").write_text(text)
-    summary = {"study": args.name, "checkpoint": str(args.checkpoint), "episodes": len(df), "seeds": args.seeds,
-               "num_configs": n, "wall_s": round(wall, 1), **summary}
+    summary = {"study": args.name, "checkpoint": ", ".join(map(str, args.checkpoint)), "episodes": len(df),
+               "seeds": args.seeds, "num_configs": n, "wall_s": round(wall, 1), **summary}
     (args.out / f"{args.name}.json").write_text(json.dumps(summary, indent=2))
     print(text)
     return summary

@@ -46,9 +46,11 @@ def cell_table(base: EnvConfig, cell: Cell, n: int, seed: int) -> pd.DataFrame:
 
 
 def model_overrides(cell: Cell) -> tuple[str, ...]:
-    """The overrides of ``cell`` that change the simulated model, not only the sampling ranges:
-    cells that share them run in one batched env."""
-    return tuple(o for o in cell.overrides if o.split("=", 1)[0].strip().removeprefix("env.") not in SAMPLING_RANGES)
+    """The overrides of ``cell`` that change the simulated model, not only the sampling ranges or
+    the estimates' noise: cells that share them run in one batched env."""
+    keys = [o.split("=", 1)[0].strip().removeprefix("env.") for o in cell.overrides]
+    return tuple(o for o, k in zip(cell.overrides, keys, strict=True)
+                 if k not in SAMPLING_RANGES and not k.startswith("object.estimate_noise"))
 
 
 def run_cells(checkpoint: str | Path, cells: list[Cell], num_configs: int, seeds: list[int], batch: int = 2048,

@@ -4,6 +4,8 @@ Runs ``--iterations`` iterations of a config under cProfile and prints seconds a
 physics (``mujoco.batch`` rollouts), ThrowEnv's Python around them, the transforms and TorchRL
 env plumbing (JerkIntegrator, VecNorm, step counting), the PPO update (GAE, losses, backward,
 Adam) and the rest (policy inference in the collector, logging). JSON on the last line.
+The periodic evaluation (``train.eval_every``) is switched off: it steps its own env outside the
+collector, once every so many iterations, and would be counted as an iteration's physics.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ def main() -> None:
     args = ap.parse_args()
     probe = load_config(args.config, args.overrides)
     frames = probe.train.num_envs * probe.train.horizon * args.iterations
-    cfg = load_config(args.config, [*args.overrides, f"train.total_frames={frames}"])
+    cfg = load_config(args.config, [*args.overrides, f"train.total_frames={frames}", "train.eval_every=0"])
     with tempfile.TemporaryDirectory() as tmp:
         trainer = Trainer(cfg, Path(tmp))
         prof = cProfile.Profile()
