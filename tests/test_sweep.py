@@ -54,3 +54,16 @@ def test_ray_sweep_gives_the_same_table(tmp_path):
     main(["--grid", str(grid), "--out", str(tmp_path / "ray"), "--ray", "local"])
     rows = pd.read_csv(tmp_path / "ray" / "results.csv")
     assert rows[["cell", "seed", "status", "frames"]].values.tolist() == [["base", 0, "trained", 128]]
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "configs" / "sweeps").glob("*.yaml")),
+                         ids=lambda p: p.stem)
+def test_shipped_grids_make_valid_run_configs(path, monkeypatch):
+    """Every cell of a shipped grid is a valid run config, and the checkpoints it starts from exist."""
+    from np_throw.train_config import load_config
+
+    monkeypatch.chdir(path.parents[2])  # grids name repository paths
+    grid = load_grid(path)
+    for name, ov in grid.cells.items():
+        cfg = load_config(grid.config, [*grid.overrides, *ov])
+        assert cfg.train.init_from is None or Path(cfg.train.init_from).is_file(), name
