@@ -221,8 +221,7 @@ class Trainer:
         checkpoint at ``path`` (``ck``: its contents, when already read); a CheckpointError naming
         the file when it is unreadable or does not fit this run."""
         ck = read_checkpoint(path, CHECKPOINT_KEYS) if ck is None else ck
-        load_module_state(self.actor, ck["actor"], path, "actor")
-        load_module_state(self.critic, ck["critic"], path, "critic")
+        self.load_networks(path, ck)
         if "optim" in ck:
             try:
                 self.optim.load_state_dict(ck["optim"])
@@ -232,9 +231,6 @@ class Trainer:
                 raise CheckpointError(f"{path}: its optimizer state does not fit this run ({err})") from None
         else:  # a shipped checkpoint (checkpoints/) keeps no optimizer state
             print(f"{path}: no optimizer state, Adam starts afresh", flush=True)
-        vn = vecnorm_of(self.env)
-        if vn is not None and ck.get("vecnorm") is not None:
-            vn.load_state_dict(ck["vecnorm"])
         self.iteration, self.frames, self.wall = ck["iteration"], ck["frames"], ck["wall"]
         self.lr, self.best_success = ck["lr"], ck["best_success"]
         if "rng" in ck:  # continue the random streams rather than restart them from train.seed
@@ -251,15 +247,19 @@ class Trainer:
             focus.load_state_dict(ck["target_focus"])
         self.apply_reward_schedule()
 
-    def start_from(self, path: Path) -> None:
-        """Start this run's networks, observation statistics and learning rate from the checkpoint
-        at ``path`` (``train.init_from``); the optimizer, counters and random streams stay this run's."""
-        ck = read_checkpoint(path, ("actor", "critic"))
+    def load_networks(self, path: Path, ck: dict[str, Any]) -> None:
+        """Actor, critic and observation statistics from the checkpoint ``ck`` read from ``path``."""
         load_module_state(self.actor, ck["actor"], path, "actor")
         load_module_state(self.critic, ck["critic"], path, "critic")
         vn = vecnorm_of(self.env)
         if vn is not None and ck.get("vecnorm") is not None:
             vn.load_state_dict(ck["vecnorm"])
+
+    def start_from(self, path: Path) -> None:
+        """Start this run's networks, observation statistics and learning rate from the checkpoint
+        at ``path`` (``train.init_from``); the optimizer, counters and random streams stay this run's."""
+        ck = read_checkpoint(path, ("actor", "critic"))
+        self.load_networks(path, ck)
         self.lr = float(ck.get("lr", self.lr))
         for group in self.optim.param_groups:
             group["lr"] = self.lr
