@@ -1,8 +1,9 @@
-"""The paper's simulation studies of a trained policy (Section V-A to V-C).
+"""The paper's simulation studies of trained policies (Section V-A to V-D).
 
     python -m np_throw.study performance    --checkpoint CKPT --out DIR [--num-configs 4096] [--seeds 0,1,2]
     python -m np_throw.study generalization --checkpoint CKPT --out DIR
     python -m np_throw.study sensitivity    --checkpoint CKPT --out DIR
+    python -m np_throw.study uncertainty    --checkpoint CKPT --checkpoint CKPT2 ... --out DIR
 
 Each writes ``DIR/<name>.csv`` (one row per evaluated cell: its configuration, episodes and
 success rate), ``DIR/<name>.png`` (the paper's kind of figure) and ``DIR/<name>.md`` (the table,
