@@ -96,15 +96,15 @@ def test_uncertainty_report_reads_a_sensitive_and_a_robust_policy():
     parts = []
     for c in uncertainty.cells():
         t = cell_table(load_env_config(cfg, c.overrides), c, 400, seed=1)
-        for policy, ok in (("None", (t["mu_k_obs"] - t["mu_k"]).abs() <= 0.1), ("+-0.3", True)):
+        for policy, ok in (("exact", (t["mu_k_obs"] - t["mu_k"]).abs() <= 0.1), ("+-0.3", True)):
             parts.append(t.assign(cell=c.name, policy=policy, success=ok))
     rows, _, text, summary = uncertainty.outputs(pd.concat(parts, ignore_index=True), cfg, [1])
     drops = {d["policy"]: d for d in summary["policies"]}
-    assert drops["None"]["at_0"] == 100.0 and drops["None"]["drop"] > 60 and drops["+-0.3"]["drop"] == 0.0
-    sens = rows[(rows["kind"] == "mu_k_estimate") & (rows["policy"] == "None")]
+    assert drops["exact"]["at_0"] == 100.0 and drops["exact"]["drop"] > 60 and drops["+-0.3"]["drop"] == 0.0
+    sens = rows[(rows["kind"] == "mu_k_estimate") & (rows["policy"] == "exact")]
     far = sens[(sens["error_hi"] <= -0.2) | (sens["error_lo"] >= 0.2)]
     assert (far["success_rate"] == 0).all() and sens["success_rate"].max() > 0
-    assert "trained None: 100.0 % at no error" in text
+    assert "trained exact: 100.0 % at no error" in text
 
 
 def test_uncertainty_cli_compares_checkpoints_by_their_training_noise(tmp_path):
@@ -117,8 +117,10 @@ def test_uncertainty_cli_compares_checkpoints_by_their_training_noise(tmp_path):
     summary = study_cli.main(["uncertainty", "--checkpoint", str(CHECKPOINT), "--checkpoint", str(noisy),
                               "--out", str(tmp_path / "out"), "--num-configs", "3", "--no-progress"])
     assert summary["episodes"] == 2 * len(uncertainty.cells()) * 3
-    assert [d["policy"] for d in summary["policies"]] == ["None", "+-0.3"]
+    assert [d["policy"] for d in summary["policies"]] == ["exact", "+-0.3"]
     assert (tmp_path / "out" / "uncertainty.png").stat().st_size > 10_000
+    rows = pd.read_csv(tmp_path / "out" / "uncertainty.csv")  # the names survive a CSV round trip
+    assert set(rows["policy"]) == {"exact", "+-0.3"}
     with pytest.raises(SystemExit):
         study_cli.main(["sensitivity", "--checkpoint", str(CHECKPOINT), "--checkpoint", str(noisy),
                         "--out", str(tmp_path / "bad")])

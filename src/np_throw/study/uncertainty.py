@@ -4,7 +4,7 @@ with the test error growing (``NOISE_LEVELS``, on mu_s and mu_k together) and wi
 friction's estimate drawn on its own from its Table I range (the right panel: success over the
 estimate's error).
 
-The paper finds the policy trained on exact models ("None") dropping fastest as the test error
+The paper finds the policy trained on exact models ("None", here "exact") dropping fastest as the test error
 grows, the uncertainty-aware ones degrading more gracefully, and training with fully random
 friction ("Full") learning only the near targets. ``report`` reads ours the same way: each
 policy's success at no error, at the largest, and the drop between them.
@@ -41,9 +41,10 @@ def cells() -> list[Cell]:
 
 
 def label(cfg: EnvConfig) -> str:
-    """A policy's name by the friction noise it trained with: None or +-nu."""
+    """A policy's name by the friction noise it trained with: exact (the paper's "None"; not
+    spelled None, which pandas reads back from a CSV as missing) or +-nu."""
     nu = max(float(cfg.object.estimate_noise.get(f, 0.0)) for f in FRICTION)
-    return "None" if nu == 0 else f"+-{nu:g}"
+    return "exact" if nu == 0 else f"+-{nu:g}"
 
 
 def tables(df: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
