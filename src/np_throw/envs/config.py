@@ -138,6 +138,8 @@ class RobotConfig:
     # wrist_3 = pi; the model of the first shipped policies). docs/planning.md has both maps
     effects: list[dict] = field(default_factory=list)  # model effects found by system identification,
     # applied in order: [{name: delay, params: {delay: 0.02}}, ...] (np_throw.envs.effects)
+    actuator_model: str | None = None  # a learned actuator model (.npz) that sysid diagnose wrote when no
+    # physical effect explained the logs; applied after the effects (np_throw.envs.actuator_net)
 
     def validate(self) -> RobotConfig:
         """Raise ConfigError naming the first bad field; return self."""
@@ -166,6 +168,8 @@ class RobotConfig:
             parse_effects(self.effects, len(PLANAR_JOINTS))
         except ValueError as err:
             raise ConfigError(f"env.robot.effects: {err}") from None
+        check(self.actuator_model is None or Path(self.actuator_model).is_file(), "env.robot.actuator_model",
+              f"no such file: {self.actuator_model} (sysid diagnose writes DIR/actuator_model.npz)")
         return self
 
 

@@ -285,6 +285,41 @@ class AccelerationSaturation(Effect):
 
 
 @register
+class VelocityTracking(Effect):
+    """How a UR controller follows a streamed velocity command (``speedJ``): it keeps a velocity
+    reference of its own that moves toward the command plus ``k_pos`` times the position it has
+    fallen behind, changes at most ``qdd_max`` on the joint that changes most (the others scaled
+    along, as URScript's ``speedj`` acceleration is the leading axis's), and never exceeds
+    ``qd_max``. Where the command asks for more than that, the arm falls behind, overshoots the
+    command to catch up, and the last of the deficit fades at the rate ``k_pos``. The servos
+    track the integral of that reference."""
+
+    name = "velocity_tracking"
+    kind = "command"
+    summary = "speedJ velocity tracking: leading-axis acceleration limit, speed cap, position catch-up"
+    params = (Param("qdd_max", 2.0, 80.0, 80.0, "rad/s^2"),
+              Param("k_pos", 0.0, 20.0, 0.0, "1/s"),
+              Param("qd_max", 0.3, 6.0, 6.0, "rad/s"))
+
+    def init_state(self, q0: np.ndarray, qd0: np.ndarray, p: np.ndarray, dt: float) -> dict:
+        return {"qd": qd0.copy(), "dq": np.zeros_like(q0)}
+
+    def filter(self, q: np.ndarray, qd: np.ndarray, p: np.ndarray, state: dict,
+               dt: float) -> tuple[np.ndarray, np.ndarray]:
+        step, k, vmax = p[:, :1] * dt, p[:, 1:2], p[:, 2:3]  # [S, 1]
+        yd, dq = state["qd"], state["dq"]  # the controller's velocity; its position - the command's
+        out_qd, out_dq = np.empty_like(qd), np.empty_like(q)
+        for i in range(q.shape[1]):
+            change = np.clip(qd[:, i] - k * dq, -vmax, vmax) - yd
+            lead = np.abs(change).max(axis=1, keepdims=True)
+            yd = yd + change * np.minimum(1.0, step / np.maximum(lead, 1e-12))
+            dq = dq + (yd - qd[:, i]) * dt
+            out_qd[:, i], out_dq[:, i] = yd, dq
+        state["qd"], state["dq"] = yd, dq
+        return q + out_dq, out_qd
+
+
+@register
 class CoulombFriction(Effect):
     """Dry joint friction of ``coulomb`` N m per joint (MuJoCo ``dof_frictionloss``)."""
 
@@ -380,7 +415,7 @@ class ServoGains(Effect):
     name = "servo_gains"
     kind = "model"
     summary = "PD actuator stiffness and damping"
-    params = (Param("stiffness_scale", 0.05, 20.0, 1.0, "x", per_joint=True),
+    params = (Param("stiffness_scale", 0.005, 20.0, 1.0, "x", per_joint=True),
               Param("damping_scale", 0.05, 20.0, 1.0, "x", per_joint=True))
 
     def apply(self, m: ModelParams, p: np.ndarray) -> None:

@@ -23,6 +23,7 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
+from np_throw.envs.actuator_net import LearnedActuator
 from np_throw.envs.config import PLANAR_JOINTS, EnvConfig
 from np_throw.envs.effects import Effect, ModelParams, parse_effects
 from np_throw.envs.model import (
@@ -101,7 +102,7 @@ class BatchSim:
 
     def _apply_effects(self, cfg: EnvConfig, n: int) -> None:
         """Per-sim gains, joint friction and payload, and the command filters, of ``robot.effects``
-        (identified by ``np_throw.sysid``; none by default)."""
+        and ``robot.actuator_model`` (identified by ``np_throw.sysid``; none by default)."""
         params = ModelParams.nominal(cfg.robot.stiffness, cfg.robot.damping, n)
         self._command_effects: list[tuple[Effect, np.ndarray, dict]] = []
         self._state_effects: list[tuple[Effect, np.ndarray]] = []
@@ -116,6 +117,11 @@ class BatchSim:
             else:
                 eff.apply(params, p)
                 model_effects = True
+        if cfg.robot.actuator_model:  # a learned actuator model: the last command filter
+            net = LearnedActuator.load(cfg.robot.actuator_model)
+            q0 = np.tile(np.asarray(cfg.robot.home, dtype=np.float64), (n, 1))
+            p = np.zeros((n, 0))
+            self._command_effects.append((net, p, net.init_state(q0, np.zeros_like(q0), p, cfg.sim.timestep)))
         self.kp, self.kd = params.kp, params.kd
         if self._state_effects:
             self._forcerange = self.batch.expand("actuator_forcerange")

@@ -23,6 +23,19 @@ CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
 EffectList = list[tuple[Effect, np.ndarray]]  # (effect, parameters [S, k])
 
 
+def filtered_reference(q_ref: np.ndarray, qd_ref: np.ndarray, effects: EffectList,
+                       dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """References [S, T, 3] after the command effects of ``effects``, in order (what the servos track)."""
+    q_ref, qd_ref = np.asarray(q_ref, dtype=np.float64), np.asarray(qd_ref, dtype=np.float64)
+    s, _, j = q_ref.shape
+    for eff, p in effects:
+        if eff.kind == "command":
+            p = np.broadcast_to(np.asarray(p, dtype=np.float64), (s, eff.size(j)))
+            state = eff.init_state(q_ref[:, 0].copy(), qd_ref[:, 0].copy(), p, dt)
+            q_ref, qd_ref = eff.filter(q_ref, qd_ref, p, state, dt)
+    return q_ref, qd_ref
+
+
 class ArmSim:
     """The arm model at ``cfg.sim.timestep``, run for many parameter sets side by side."""
 
@@ -62,16 +75,13 @@ class ArmSim:
              effects: EffectList, record: tuple[str, ...]) -> dict[str, np.ndarray]:
         s, t, j = q_ref.shape
         params = ModelParams.nominal(self.cfg.robot.stiffness, self.cfg.robot.damping, s)
-        q_ref, qd_ref = np.asarray(q_ref, dtype=np.float64), np.asarray(qd_ref, dtype=np.float64)
+        q_ref, qd_ref = filtered_reference(q_ref, qd_ref, effects, self.dt)
         state_effects = []
         for eff, p in effects:
             p = np.broadcast_to(np.asarray(p, dtype=np.float64), (s, eff.size(j)))
-            if eff.kind == "command":
-                state = eff.init_state(q_ref[:, 0].copy(), qd_ref[:, 0].copy(), p, self.dt)
-                q_ref, qd_ref = eff.filter(q_ref, qd_ref, p, state, self.dt)
-            elif eff.kind == "state":
+            if eff.kind == "state":
                 state_effects.append((eff, p))
-            else:
+            elif eff.kind == "model":
                 eff.apply(params, p)
         b, views = self._batch(s)
         params.write(views, self.dof, self.tray, float(self.model.body_mass[self.tray]),

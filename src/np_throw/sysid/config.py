@@ -53,6 +53,20 @@ class SyntheticConfig:
 
 
 @dataclass
+class LearnedConfig:
+    """The learned actuator model, diagnose's fix of last resort (``np_throw.sysid.learned``)."""
+
+    enabled: bool = True  # trained when the sparse regression finds structure that no effect explained
+    period: float = 0.01  # s, how often the network is evaluated (its output held in between)
+    hidden: list[int] = field(default_factory=lambda: [32, 32])  # tanh layers
+    window: float = 1.0  # s, training unrolls the network over overlapping windows this long
+    iterations: int = 300  # full-batch Adam steps on the training logs (cosine learning rate)
+    lr: float = 1e-2
+    weight_decay: float = 1e-4
+    seed: int = 0
+
+
+@dataclass
 class SysidConfig:
     """Identification and diagnosis settings (``python -m np_throw.sysid``)."""
 
@@ -74,6 +88,7 @@ class SysidConfig:
     seed: int = 0
     excite: ExciteConfig = field(default_factory=ExciteConfig)
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
+    learned: LearnedConfig = field(default_factory=LearnedConfig)
 
     def validate(self) -> SysidConfig:
         """Raise ConfigError naming the first bad field; return self."""
@@ -94,6 +109,11 @@ class SysidConfig:
         check(y.log_rate > 0 and y.jitter >= 0 and y.noise_q >= 0 and y.noise_qd >= 0, "sysid.synthetic",
                "log_rate must be > 0; jitter and noise >= 0")
         check(y.jitter < 0.5 / y.log_rate, "sysid.synthetic.jitter", "must be below half the log period")
+        n = self.learned
+        check(n.period > 0 and n.window > 0 and n.iterations >= 1 and n.lr > 0 and n.weight_decay >= 0,
+              "sysid.learned", "period, window and lr must be > 0, iterations >= 1, weight_decay >= 0")
+        check(len(n.hidden) >= 1 and all(int(h) >= 1 for h in n.hidden), "sysid.learned.hidden",
+              f"needs at least one layer width >= 1, got {n.hidden}")
         return self
 
 

@@ -9,9 +9,11 @@
    Every candidate's report says its improvement against the threshold (near misses
    flagged), its parameters at a bound, unidentified or traded off against each other
    (``fitting.fit_quality``), and the best one is refitted with the unidentified frozen.
-4. What is left: a sparse regression of the acceleration the final model still misses on a
+4. What is left: a sparse regression of the acceleration the named effects still miss on a
    library of named features (``sparse.py``), its terms as an equation, scored on the
-   held-out logs.
+   held-out logs; when it finds structure there, a learned actuator model (``learned.py``,
+   the fix of last resort, named as a network, not an effect) kept if it shrinks the
+   held-out gap by ``min_improvement``.
 5. Fix and show: the augmented model as an env config (``model.yaml``), ``report.json``,
    plots before / after.
 """
@@ -25,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from np_throw.envs.actuator_net import LearnedActuator
 from np_throw.envs.config import PLANAR_JOINTS
 from np_throw.envs.effects import EFFECTS, effects_to_config, parse_effects
 from np_throw.planning.config import PlanConfig
@@ -32,6 +35,7 @@ from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.config import SysidRun
 from np_throw.sysid.dataset import Dataset
 from np_throw.sysid.fitting import Gap, arm_residuals, fit_effect, gap, refit_frozen
+from np_throw.sysid.learned import learn_actuator
 from np_throw.sysid.logs import RobotLog
 from np_throw.sysid.naming import Problem, Round, name_effects, named_lines
 from np_throw.sysid.sparse import propose
@@ -53,7 +57,9 @@ class Diagnosis:
     gap_before: Gap
     gap_after: Gap
     sims: dict = field(default_factory=dict)  # before / after simulated q, qd on all logs
-    sparse: dict = field(default_factory=dict)  # sparse.propose on what the final model still misses
+    sparse: dict = field(default_factory=dict)  # sparse.propose on what the named effects still miss
+    learned: LearnedActuator | None = None  # the learned actuator model, when it was kept
+    learned_info: dict = field(default_factory=dict)  # learned.learn_actuator's report entry
 
 
 def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
@@ -85,17 +91,33 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
     gb, ga = rounds[0].gap_before, rounds[-1].gap_after
     _, qb_all, qdb_all = gap(ds, sim, base, sc)
     _, qa_all, qda_all = gap(ds, sim, base + found, sc)
+    sparse = propose(ds, qda_all, tr_idx, te_idx, cfg.env.robot.qd_limit)
+    net, info = None, {"trained": False}
+    if not sc.learned.enabled:
+        info["why"] = "sysid.learned.enabled is false"
+    elif not any(j["counts"] for j in sparse["joints"].values()):
+        info["why"] = "the sparse regression finds nothing left to explain on held-out logs"
+    else:  # structure is left that no effect expressed: the fix of last resort
+        net, info = learn_actuator(train, test, sim, base + found, sc, progress)
+        if net is not None:
+            ga = gap(test, sim, base + found + [(net, np.zeros(0))], sc)[0]
+            _, qa_all, qda_all = gap(ds, sim, base + found + [(net, np.zeros(0))], sc)
     return Diagnosis(rounds, base, found, found_ci, [ds.logs[i].name for i in tr_idx],
                      [ds.logs[i].name for i in te_idx], where(ds, qb_all, qdb_all, sc),
                      where(ds, qa_all, qda_all, sc), gb, ga,
                      sims={"ds": ds, "before": (qb_all, qdb_all), "after": (qa_all, qda_all), "test": te_idx},
-                     sparse=propose(ds, qda_all, tr_idx, te_idx, cfg.env.robot.qd_limit))
+                     sparse=sparse, learned=net, learned_info=info)
 
 
-def augmented_config(cfg: SysidRun, d: Diagnosis) -> dict:
-    """The config dict of the augmented model (``model.yaml``): ``cfg`` with the found effects."""
+def augmented_config(cfg: SysidRun, d: Diagnosis, actuator_model: str | Path | None = None) -> dict:
+    """The config dict of the augmented model (``model.yaml``): ``cfg`` with the found effects
+    (and the kept learned actuator model, saved at ``actuator_model``)."""
     data = cfg.to_dict()
     data["env"]["robot"]["effects"] = effects_to_config(d.base + d.found, len(PLANAR_JOINTS))
+    if d.learned is not None:
+        if actuator_model is None:
+            raise ValueError("the diagnosis kept a learned actuator model: give the path it is saved at")
+        data["env"]["robot"]["actuator_model"] = str(actuator_model)
     return data
 
 
@@ -117,6 +139,7 @@ def report(d: Diagnosis) -> dict:
         "where": d.where_before,
         "where_after": d.where_after,
         "sparse_regression": d.sparse,
+        "learned_actuator": d.learned_info,
         "train_logs": d.train,
         "heldout_logs": d.test,
     }
@@ -126,7 +149,13 @@ def summary_text(rep: dict) -> str:
     """A few lines for a human."""
     b, a = rep["gap_before"], rep["gap_after"]
     sparse = rep.get("sparse_regression", {}).get("summary")
-    return "\n".join(named_lines(rep) + ([f"sparse regression of what is left: {sparse}"] if sparse else []) + [
+    lines = named_lines(rep) + ([f"sparse regression of what is left: {sparse}"] if sparse else [])
+    la = rep.get("learned_actuator") or {}
+    if la.get("trained"):
+        lines.append(f"learned actuator model: held-out gap {100 * la['heldout_improvement']:.1f} % smaller "
+                     f"(threshold {100 * la['threshold']:.0f} %): " + ("kept; " + la["note"] if la["accepted"]
+                                                                      else "not kept"))
+    return "\n".join(lines + [
         f"held-out gap: position {b['pos_rms_rad']:.2e} -> {a['pos_rms_rad']:.2e} rad, velocity "
         f"{b['vel_rms_rad_s']:.2e} -> {a['vel_rms_rad_s']:.2e} rad/s ({100 * rep['gap_reduction']:.0f} % smaller)"])
 
@@ -137,11 +166,14 @@ def write_outputs(d: Diagnosis, cfg: SysidRun, out: str | Path) -> dict:
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    net_path = d.learned.save(out / "actuator_model.npz") if d.learned is not None else None
     rep = report(d)
+    if net_path is not None:
+        rep["learned_actuator"]["file"] = str(net_path)
     (out / "report.json").write_text(json.dumps(rep, indent=2))
     with (out / "model.yaml").open("w") as fh:
         fh.write("# Augmented model written by np_throw.sysid diagnose; load with --config\n")
-        yaml.safe_dump(augmented_config(cfg, d), fh, sort_keys=False)
+        yaml.safe_dump(augmented_config(cfg, d, net_path), fh, sort_keys=False)
     s = d.sims
     worst = s["test"][int(np.argmax(d.gap_before.per_log))]
     plot_fit(s["ds"], s["before"], s["after"], worst, out / "fit_joints.png")
