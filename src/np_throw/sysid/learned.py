@@ -59,7 +59,7 @@ def train_actuator(ds: Dataset, model: EffectList, q_sim: np.ndarray, qd_sim: np
     qdd_b = (qd_b - qd_ref[:, np.maximum(idx - 1, 0)]) / ds.dt
     tq, tqd = _at(ds, ds.q_meas - q_sim, tb), _at(ds, ds.qd_meas - qd_sim, tb)  # the deficit to learn [L, N, 3]
     inside = (tb[None] <= ds.t.max(axis=1, keepdims=True)).astype(float)  # [L, N] within the log
-    lead = np.abs(qdd_b).max(axis=2, keepdims=True) + 0 * qdd_b
+    lead = np.broadcast_to(np.abs(qdd_b).max(axis=2, keepdims=True), qdd_b.shape)  # the leading joint's
     in_scale = np.stack([_std(qd_b, 0.1), _std(qdd_b, 1.0), _std(tq, 1e-3), _std(tqd, 1e-2),
                          _std(lead, 1.0)])  # [5, 3], actuator_net.FEATURES x joint
     out_scale = _std(np.diff(tqd, axis=1) / h, 0.1)  # [3] rad/s^2
