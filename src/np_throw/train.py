@@ -508,18 +508,25 @@ def resume_trainer(run_dir: Path, overrides: list[str] | None = None) -> Trainer
         raise CheckpointError(f"--resume: {latest} is missing but {best} exists; copy it to {latest.name} to "
                               "resume from it, or choose another --run-dir to start over")
     picked = ck.get("numerics", {}).get("chosen") if ck is not None and cfg.train.matmul_dtype == "auto" else None
-    trainer = Trainer(cfg, run_dir, picked)  # an auto run keeps the numerics it picked
     if ck is not None:
+        trainer = Trainer(cfg, run_dir, picked)  # an auto run keeps the numerics it picked
         trainer.load(latest, ck)
         print(f"resumed at iteration {trainer.iteration}, {trainer.frames} frames")
     else:
         print(f"{run_dir}: killed before its first checkpoint, starting over from its config.yaml")
-        if cfg.train.init_from is not None:
-            trainer.start_from(Path(cfg.train.init_from))
+        trainer = new_trainer(cfg, run_dir)
     for stale in run_dir.glob(f"*{TMP_SUFFIX}"):  # a write the last run did not finish
         stale.unlink()
     trim_progress(run_dir, trainer.iteration)
     write_config(trainer)
+    return trainer
+
+
+def new_trainer(cfg: Config, run_dir: Path) -> Trainer:
+    """A trainer at iteration 0: fresh networks, or those of ``train.init_from``."""
+    trainer = Trainer(cfg, run_dir)
+    if cfg.train.init_from is not None:
+        trainer.start_from(Path(cfg.train.init_from))
     return trainer
 
 
@@ -565,9 +572,7 @@ def main(argv: list[str] | None = None) -> None:
             if (run_dir / "config.yaml").exists() or (run_dir / "progress.csv").exists():
                 raise ValueError(f"{run_dir} already holds a run: pass --resume or choose another --run-dir")
             run_dir.mkdir(parents=True, exist_ok=True)
-            trainer = Trainer(cfg, run_dir)
-            if cfg.train.init_from is not None:
-                trainer.start_from(Path(cfg.train.init_from))
+            trainer = new_trainer(cfg, run_dir)
             write_config(trainer)
     except EXPECTED_ERRORS as err:  # bad config, checkpoint, file, disk or permissions
         fail(err)
