@@ -14,6 +14,7 @@ autocorrelation (time series are not independent samples).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -82,16 +83,28 @@ def _autocorr_inflation(r: np.ndarray) -> float:
     return (1 + rho) / (1 - rho)
 
 
+SCAN_COMBINATIONS = 64  # an effect of several parameters is also scanned on a grid of about this many points
+
+
 def scan_points(effect: Effect, n_joints: int, count: int) -> np.ndarray:
-    """Coarse scan [k, count + 1]: the null and ``count`` values spread over each parameter's
-    bounds (per-joint parameters take the same value on every joint)."""
-    cols = [effect.null(n_joints)]
-    for a in np.linspace(0.0, 1.0, count):
+    """Coarse scan [k, points]: the null and ``count`` values spread over each parameter's
+    bounds together (per-joint parameters take the same value on every joint); for an effect of
+    several parameters also a full grid of ``levels`` interior values each (``SCAN_COMBINATIONS``
+    points), since their effects can cancel along the diagonal (a speed cap the excitation never
+    reaches makes an acceleration limit beside it invisible)."""
+
+    def column(fractions: tuple[float, ...]) -> np.ndarray:
         col = []
-        for p in effect.params:
-            v = _spread(p, a)
-            col += [v] * (n_joints if p.per_joint else 1)
-        cols.append(np.array(col))
+        for p, a in zip(effect.params, fractions, strict=True):
+            col += [_spread(p, a)] * (n_joints if p.per_joint else 1)
+        return np.array(col)
+
+    n = len(effect.params)
+    cols = [effect.null(n_joints)] + [column((a,) * n) for a in np.linspace(0.0, 1.0, count)]
+    if n > 1:
+        levels = max(2, int(round(SCAN_COMBINATIONS ** (1.0 / n))))
+        inner = (np.arange(levels) + 0.5) / levels
+        cols += [column(c) for c in itertools.product(inner, repeat=n)]
     return np.stack(cols, axis=1)
 
 
