@@ -5,8 +5,7 @@
 3. Naming (``naming.py``): each candidate is fitted on the training trajectories and
    scored on held-out ones (split by trajectory) and by the BIC of the training fit; the
    best is named only when significant, else no missing effect is reported. Effects stack:
-   the next round runs on the augmented model: candidates fitted alone on top of it, the
-   winner then refitted jointly with the earlier effects.
+   the next round runs on the augmented model, refitting the earlier effects jointly.
    Every candidate's report says its improvement against the threshold (near misses
    flagged), its parameters at a bound, unidentified or traded off against each other
    (``fitting.fit_quality``), and the best one is refitted with the unidentified frozen.
@@ -35,7 +34,7 @@ from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.config import SysidRun
 from np_throw.sysid.dataset import Dataset
-from np_throw.sysid.fitting import Fit, Gap, arm_residuals, fit_effect, gap, refit_frozen
+from np_throw.sysid.fitting import Gap, arm_residuals, fit_effect, gap, refit_frozen
 from np_throw.sysid.learned import learn_actuator
 from np_throw.sysid.logs import RobotLog
 from np_throw.sysid.naming import Problem, Round, name_effects, named_lines
@@ -72,13 +71,6 @@ def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
     return sorted(order[n_test:].tolist()), sorted(order[:n_test].tolist())
 
 
-def screened(fit: Fit, found: EffectList) -> Fit:
-    """A candidate fitted alone on top of ``found`` (fixed), as a fit that carries them."""
-    fit.found = list(found)
-    fit.found_ci = [np.full(np.size(p), np.nan) for _, p in found]  # not refitted: no new intervals
-    return fit
-
-
 def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: PlanConfig | None = None) -> Diagnosis:
     """Run the rounds of naming on ``logs`` with the arm model of ``cfg.env`` (UR joints
     mapped by ``plan``)."""
@@ -94,7 +86,6 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
         heldout=lambda found: gap(test, sim, base + found, sc)[0],
         train_rss=lambda found: float((arm_residuals(train, sim, base + found, sc)([], np.zeros((0, 1))) ** 2).sum()),
         refit=lambda f: refit_frozen(arm_residuals(train, sim, base, sc), f, sc),
-        screen=lambda eff, found: screened(fit_effect(arm_residuals(train, sim, base + found, sc), eff, sc), found),
     )
     rounds, found, found_ci = name_effects(problem, sc, len(PLANAR_JOINTS), progress)
     gb, ga = rounds[0].gap_before, rounds[-1].gap_after

@@ -1,8 +1,7 @@
 """Naming rounds shared by the arm and the object diagnosis.
 
 Each round fits every candidate effect not yet in the model on the training data (jointly
-with the effects found so far, or, where the problem gives a ``screen``, alone on top of them,
-and the winner jointly afterwards), scores it on the held-out data and by the BIC of the
+with the effects found so far), scores it on the held-out data and by the BIC of the
 training fit, and names the best candidate only when it is significant: the held-out gap
 shrinks by ``min_improvement``, more than half of the held-out items it changes at all
 improve, and the BIC
@@ -47,9 +46,6 @@ class Problem:
     heldout: Callable[[EffectList], Any]  # GapLike of (fixed model +) found effects on held-out data
     train_rss: Callable[[EffectList], float]  # training residual sum of squares
     refit: Callable[[Fit], dict | None] | None = None  # refit with the unidentified parameters frozen
-    # a cheaper fit for ranking the candidates of later rounds: the candidate alone, the effects found
-    # so far fixed; the round's winner is then refitted jointly with them by ``fit``. None: ``fit`` ranks
-    screen: Callable[[Effect, EffectList], Fit] | None = None
 
 
 @dataclass
@@ -78,7 +74,7 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
             bar.update(1)
             if name in names_in:
                 continue
-            f = (problem.screen or problem.fit)(cls(), found) if found else problem.fit(cls(), found)
+            f = problem.fit(cls(), found)
             g1 = problem.heldout(f.found + [(f.effect, f.params)])
             d_bic = f.bic - bic(r0, f.m, 0)
             # of the held-out items the candidate changes at all (an effect that acts only in fast
@@ -106,8 +102,6 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
             for _, f, r in scored:
                 if f is scored[0][1] or f is winner:
                     r["refit_frozen"] = problem.refit(f)
-        if winner is not None and found and problem.screen is not None:
-            winner = problem.fit(winner.effect, found)  # the winner and the effects before it, jointly
         if winner is not None:
             found = winner.found + [(winner.effect, winner.params)]
             found_ci = winner.found_ci + [winner.ci]
