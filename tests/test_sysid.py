@@ -236,11 +236,12 @@ def test_learned_actuator_learns_an_effect_it_has_no_form_for(setup) -> None:
     logs = simulate_logs(streams, sim, cfg.sysid.synthetic, [(eff, np.array([[10.0, 2.0, 1.8]]))])
     ds = Dataset.of(logs, sim.dt)
     tr, te = split(len(ds), cfg.sysid.holdout, cfg.sysid.seed)
-    net, info = learn_actuator(ds.subset(tr), ds.subset(te), sim, [], cfg.sysid, progress=False)
+    net, g_net, info = learn_actuator(ds.subset(tr), ds.subset(te), sim, [], cfg.sysid, progress=False)
     assert info["accepted"] and net is not None
     assert info["heldout_improvement"] >= 0.3, info
     assert gap(ds.subset(te), sim, [(net, np.zeros(0))], cfg.sysid)[0].combined == pytest.approx(
         info["heldout_gap"]["combined"])
+    assert g_net.combined == pytest.approx(info["heldout_gap"]["combined"])
 
 
 # ------------------------------------------------------------------ files

@@ -38,7 +38,7 @@ class LearnedActuator(Effect):
     """A learned actuator model (not a physical effect): a small tanh network, shared by the
     joints, from a joint's command velocity and acceleration and its deficit behind the command
     to the deficit's acceleration, evaluated every ``period`` s. Weights and scales (inputs
-    [4, 3]: feature x joint; outputs [3]) come from ``np_throw.sysid.learned``."""
+    [5, 3]: FEATURES x joint; outputs [3]) come from ``np_throw.sysid.learned``."""
 
     name = "learned_actuator"
     kind = "command"

@@ -107,7 +107,10 @@ class BatchSim:
         self._command_effects: list[tuple[Effect, np.ndarray, dict]] = []
         self._state_effects: list[tuple[Effect, np.ndarray]] = []
         model_effects = False
-        for eff, p in parse_effects(cfg.robot.effects, len(PLANAR_JOINTS)):
+        effects = parse_effects(cfg.robot.effects, len(PLANAR_JOINTS))
+        if cfg.robot.actuator_model:  # a learned actuator model: the last command filter
+            effects.append((LearnedActuator.load(cfg.robot.actuator_model), np.zeros(0)))
+        for eff, p in effects:
             p = np.tile(p, (n, 1))
             if eff.kind == "command":
                 q0 = np.tile(np.asarray(cfg.robot.home, dtype=np.float64), (n, 1))
@@ -117,11 +120,6 @@ class BatchSim:
             else:
                 eff.apply(params, p)
                 model_effects = True
-        if cfg.robot.actuator_model:  # a learned actuator model: the last command filter
-            net = LearnedActuator.load(cfg.robot.actuator_model)
-            q0 = np.tile(np.asarray(cfg.robot.home, dtype=np.float64), (n, 1))
-            p = np.zeros((n, 0))
-            self._command_effects.append((net, p, net.init_state(q0, np.zeros_like(q0), p, cfg.sim.timestep)))
         self.kp, self.kd = params.kp, params.kd
         if self._state_effects:
             self._forcerange = self.batch.expand("actuator_forcerange")

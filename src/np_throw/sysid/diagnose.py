@@ -98,9 +98,9 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
     elif not any(j["counts"] for j in sparse["joints"].values()):
         info["why"] = "the sparse regression finds nothing left to explain on held-out logs"
     else:  # structure is left that no effect expressed: the fix of last resort
-        net, info = learn_actuator(train, test, sim, base + found, sc, progress)
+        net, g_net, info = learn_actuator(train, test, sim, base + found, sc, progress)
         if net is not None:
-            ga = gap(test, sim, base + found + [(net, np.zeros(0))], sc)[0]
+            ga = g_net
             _, qa_all, qda_all = gap(ds, sim, base + found + [(net, np.zeros(0))], sc)
     return Diagnosis(rounds, base, found, found_ci, [ds.logs[i].name for i in tr_idx],
                      [ds.logs[i].name for i in te_idx], where(ds, qb_all, qdb_all, sc),

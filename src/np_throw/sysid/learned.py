@@ -9,7 +9,8 @@ Training target: with the model found so far simulated on the training logs (``q
 deficit the network must add is ``q_meas - q_sim`` (stiff servos track a shifted reference
 one-for-one), position and velocity weighted by ``pos_scale`` / ``vel_scale`` as in the fits.
 The deficit is integrated over each network period exactly as the filter does (output held,
-constant acceleration), unrolled over whole logs, and Adam fits the network end to end.
+constant acceleration), unrolled over overlapping windows of the logs, each started from the
+deficit measured there, and Adam fits the network end to end.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from np_throw.envs.actuator_net import INPUT_CLIP, N_INPUTS, N_JOINTS, LearnedAc
 from np_throw.sysid.arm import ArmSim, EffectList, filtered_reference
 from np_throw.sysid.config import LearnedConfig, SysidConfig
 from np_throw.sysid.dataset import Dataset
-from np_throw.sysid.fitting import gap
+from np_throw.sysid.fitting import Gap, gap
 
 NOTE = ("a learned actuator model, not a physical effect: it reproduces how this robot follows its "
         "commands in the logs it was trained on and names no cause")
@@ -121,17 +122,17 @@ def train_actuator(ds: Dataset, model: EffectList, q_sim: np.ndarray, qd_sim: np
 
 
 def learn_actuator(train: Dataset, test: Dataset, sim: ArmSim, model: EffectList, sc: SysidConfig,
-                   progress: bool = True) -> tuple[LearnedActuator | None, dict]:
+                   progress: bool = True) -> tuple[LearnedActuator | None, Gap, dict]:
     """Train a learned actuator on ``train`` on top of ``model`` and score it on ``test``; the
-    network when it shrinks the held-out gap by ``sc.min_improvement`` (else None), and its
-    report entry."""
+    network when it shrinks the held-out gap by ``sc.min_improvement`` (else None), the held-out
+    gap with it, and its report entry."""
     _, q_tr, qd_tr = gap(train, sim, model, sc)
     net = train_actuator(train, model, q_tr, qd_tr, sc.learned, sc.pos_scale, sc.vel_scale, progress)
     g0 = gap(test, sim, model, sc)[0]
     g1 = gap(test, sim, model + [(net, np.zeros(0))], sc)[0]
     rel = 1.0 - g1.combined / g0.combined if g0.combined > 0 else 0.0
     accepted = rel >= sc.min_improvement
-    return (net if accepted else None), {
+    return (net if accepted else None), g1, {
         "trained": True, "accepted": bool(accepted), "heldout_gap_before": g0.as_dict(),
         "heldout_gap": g1.as_dict(), "heldout_improvement": rel, "threshold": sc.min_improvement,
         "period_s": net.period, "hidden": list(sc.learned.hidden), "note": NOTE}
