@@ -1,13 +1,15 @@
 # Fig. 5's ablations at the reduced budget one 2-core machine can give: one seed, one alternative
-# per design choice, 30 minutes of training each (the recipe needs ~60-120 min to pass 95 %, so
-# this compares how fast each variant learns, not where it ends), evaluated on 4096 fresh
-# configurations at 1 kHz:
+# per design choice, each trained for 5,242,880 frames (80 PPO iterations of the recipe: 20-35
+# minutes on 2 cores, the 10 Hz cell twice that since each of its frames is twice the physics;
+# about 40 % of what the recipe needs to pass 95 %, so this compares how fast each variant
+# learns, not where it ends), evaluated on 4096 fresh configurations at 1 kHz:
 #   python -m np_throw.sweep --grid configs/sweeps/ablation_cpu.yaml --out runs/ablation_cpu
-# 7 cells x ~32 min ~ 3 h 45 min; a killed sweep resumes (docs/studies.md). The full grid is
-# configs/sweeps/ablation.yaml (11 cells x 3 seeds x 2 h).
+# The budget is in frames, not minutes, so cells run on different machines or sessions compare;
+# a killed sweep resumes (docs/studies.md). The full grid is configs/sweeps/ablation.yaml
+# (11 cells x 3 seeds x 2 h).
 config: cpu
 seeds: [0]
-overrides: [train.max_wall_time_s=1800]
+overrides: [train.total_frames=5242880, train.max_wall_time_s=100000]
 cells:
   baseline: []
   history_5: [env.task.obs_history=5]
