@@ -9,7 +9,7 @@
 # (11 cells x 3 seeds x 2 h).
 config: cpu
 seeds: [0]
-overrides: [train.total_frames=5242880, train.max_wall_time_s=100000]
+overrides: [train.total_frames=5242880, train.max_wall_time_s=null]  # frames only, no wall-clock limit
 cells:
   baseline: []
   history_5: [env.task.obs_history=5]
