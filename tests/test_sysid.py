@@ -497,3 +497,27 @@ def test_sparse_regression_recovers_a_hidden_term() -> None:
         assert max(terms, key=lambda k: abs(terms[k])) == "e_qd", terms
         assert terms["e_qd"] == pytest.approx(2.5, rel=0.15) and rep["joints"][joint]["r2_heldout"] > 0.8
     assert "velocity-error feedback" in rep["summary"]
+
+
+def test_screen_holds_the_found_effects_and_the_joint_refit_moves_them() -> None:
+    from np_throw.sysid.fitting import _bounds, fit_effect
+
+    sc = load_sysid_run(None, []).sysid
+    delay, visc = get_effect("delay")(), get_effect("viscous_friction")()
+    (dlo, dhi), (vlo, vhi) = _bounds(delay), _bounds(visc)
+    lo, span = np.concatenate([dlo, vlo]), np.concatenate([dhi - dlo, vhi - vlo])
+    target = lo + np.array([0.3, 0.5, 0.4, 0.6]) * span
+    coupling = np.eye(4) + 0.5 * np.eye(4, k=1) + 0.5 * np.eye(4, k=-1)  # the delay trades off with the shoulder
+
+    def resid(free: list, x: np.ndarray) -> np.ndarray:  # a quadratic bowl in the stacked parameters
+        assert [e.name for e in free] == ["delay", "viscous_friction"]
+        return coupling @ ((x - target[:, None]) / span[:, None])
+
+    found = [(delay, target[:1] * 0.5)]
+    screen = fit_effect(resid, visc, sc, found, joint=False)
+    assert not screen.joint and screen.found[0][1] == pytest.approx(target[0] * 0.5)  # held where it was
+    assert np.isnan(screen.found_ci[0]).all() and np.isfinite(screen.ci).all()
+    assert not np.allclose(screen.params, target[1:], rtol=1e-3)  # the held delay pulls the shoulder off
+    joint = fit_effect(resid, visc, sc, found, screen=screen)
+    assert joint.joint and joint.rss < 1e-3 * screen.rss
+    np.testing.assert_allclose(np.concatenate([joint.found[0][1], joint.params]), target, rtol=1e-3)

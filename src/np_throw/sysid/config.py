@@ -78,6 +78,8 @@ class SysidConfig:
     occam_margin: float = 0.02  # of the significant candidates whose held-out gap is within this
     # fraction of the best one's, the one with the lowest BIC is named (fewer parameters win ties)
     max_rounds: int = 3  # effects stack: each round runs on the model augmented so far
+    screen: float = 0.25  # later rounds fit each candidate with the found effects fixed first, and
+    # refit it jointly with them only when that shrinks the held-out gap by screen x min_improvement
     scan_points: int = 9  # coarse scan of each candidate before the least-squares refinement
     throw_scan_points: int = 33  # the same for diagnose-throws (crossing points respond to the
     # object parameters unevenly: tumbling, slip onset), a denser scan finds the right basin
@@ -97,6 +99,7 @@ class SysidConfig:
             check(getattr(self, name) > 0, f"sysid.{name}", f"must be > 0, got {getattr(self, name)}")
         check(0 < self.holdout < 1, "sysid.holdout", f"must be in (0, 1), got {self.holdout}")
         check(self.gain_factor > 1, "sysid.gain_factor", f"must be > 1, got {self.gain_factor}")
+        check(0 <= self.screen <= 1, "sysid.screen", f"must be in [0, 1], got {self.screen}")
         for name in ("max_rounds", "scan_points", "throw_scan_points", "max_iter", "gain_samples"):
             check(int(getattr(self, name)) >= 1, f"sysid.{name}", "must be >= 1")
         e = self.excite

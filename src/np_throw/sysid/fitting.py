@@ -46,6 +46,8 @@ class Fit:
     m: int  # residuals
     bic: float
     quality: dict | None = None  # fit_quality of all the fit's parameters
+    joint: bool = True  # False: the found effects were held fixed (a screen)
+    scan_best: np.ndarray | None = None  # the candidate's best scan point, where the refinement started
 
 
 def split_columns(free: list[Effect], x: np.ndarray) -> EffectList:
@@ -128,19 +130,35 @@ def arm_residuals(ds: Dataset, sim: ArmSim, base: EffectList, cfg: SysidConfig) 
     return lambda free, x: residuals(ds, sim, base, free, x, cfg)
 
 
-def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: EffectList = ()) -> Fit:
-    """Fit ``effect``: scan it with the effects ``found`` fixed, then refine it jointly with
-    their parameters. ``resid`` evaluates the model (with its fixed part) for free effects."""
+def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: EffectList = (), joint: bool = True,
+               screen: Fit | None = None) -> Fit:
+    """Fit ``effect`` on top of the effects ``found``: scan it with them fixed, then refine it by
+    least squares, jointly with their parameters (``joint``) or with them fixed (a screen that
+    costs a Jacobian of the candidate's parameters only). ``screen``: the screen fit of the same
+    effect, whose scan the refinement starts from. ``resid`` evaluates the model (with its fixed
+    part) for free effects."""
     found = list(found)
-    grid = scan_points(effect, 3, cfg.scan_points)
     fixed = np.concatenate([np.asarray(p, dtype=float) for _, p in found] + [np.zeros(0)])
-    cols = np.concatenate([np.repeat(fixed[:, None], grid.shape[1], axis=1), grid], axis=0)
-    free = [e for e, _ in found] + [effect]
-    r = resid(free, cols)
-    x0 = cols[:, int(np.argmin((r**2).sum(axis=0)))]
+    every = [e for e, _ in found] + [effect]
+    if screen is None:
+        grid = scan_points(effect, 3, cfg.scan_points)
+        r = resid(every, np.concatenate([np.repeat(fixed[:, None], grid.shape[1], axis=1), grid], axis=0))
+        c0 = grid[:, int(np.argmin((r**2).sum(axis=0)))]
+    else:  # the joint refinement from the screen's start (not its end: that basin can trap it)
+        c0 = screen.scan_best
+    if joint:
+        free, x0 = every, np.concatenate([fixed, c0])
+
+        def fun(z: np.ndarray) -> np.ndarray:
+            return resid(every, z)
+    else:
+        free, x0 = [effect], c0
+
+        def fun(z: np.ndarray) -> np.ndarray:
+            return resid(every, np.concatenate([np.repeat(fixed[:, None], z.shape[1], axis=1), z], axis=0))
     bounds = [_bounds(e) for e in free]
     lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
-    x, r, jac = levenberg_marquardt(lambda z: resid(free, z), x0, lo, hi, cfg.max_iter)
+    x, r, jac = levenberg_marquardt(fun, x0, lo, hi, cfg.max_iter)
     rss, m, k = float(r @ r), r.size, effect.size(3)
     s2 = rss / max(m - x.size, 1) * _autocorr_inflation(r)
     try:
@@ -153,7 +171,10 @@ def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: Effect
     null = np.concatenate([e.null(3) for e in free])
     labels = [f"{e.name}.{lab}" for e in free for lab in e.labels(PLANAR_JOINTS)]
     quality = fit_quality(x, ci, cov, lo, hi, null, labels)
-    return Fit(effect, parts[-1][1], cis[-1], parts[:-1], cis[:-1], rss, m, bic(rss, m, k), quality)
+    if not joint:  # the found effects as they were (their intervals are not this fit's)
+        parts = found + parts
+        cis = [np.full(e.size(3), np.nan) for e, _ in found] + cis
+    return Fit(effect, parts[-1][1], cis[-1], parts[:-1], cis[:-1], rss, m, bic(rss, m, k), quality, joint, c0)
 
 
 def fit_quality(x: np.ndarray, ci: np.ndarray, cov: np.ndarray, lo: np.ndarray, hi: np.ndarray, null: np.ndarray,

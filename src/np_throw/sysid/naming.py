@@ -42,7 +42,7 @@ class Problem:
     """What the rounds need: candidates, a training fit, held-out and training scores."""
 
     candidates: dict[str, type[Effect]]
-    fit: Callable[[Effect, EffectList], Fit]  # fit a candidate on top of the found effects
+    fit: Callable[..., Fit]  # fit(candidate, found, joint=True, screen=None): on top of the found effects
     heldout: Callable[[EffectList], Any]  # GapLike of (fixed model +) found effects on held-out data
     train_rss: Callable[[EffectList], float]  # training residual sum of squares
     refit: Callable[[Fit], dict | None] | None = None  # refit with the unidentified parameters frozen
@@ -74,21 +74,28 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
             bar.update(1)
             if name in names_in:
                 continue
-            f = problem.fit(cls(), found)
+            # with effects found, first fitted with them fixed: only a candidate that reaches
+            # screen x the threshold so is refitted jointly with them (from there)
+            f = problem.fit(cls(), found, joint=not found)
             g1 = problem.heldout(f.found + [(f.effect, f.params)])
+            screened = _relative(g0, g1) if found else None
+            if found and screened >= cfg.screen * cfg.min_improvement:
+                f = problem.fit(cls(), found, screen=f)
+                g1 = problem.heldout(f.found + [(f.effect, f.params)])
             d_bic = f.bic - bic(r0, f.m, 0)
             # of the held-out items the candidate changes at all (an effect that acts only in fast
             # motion, e.g. a torque limit, leaves slower logs exactly as they were), the share it improves
             changed = np.abs(g1.per_log - g0.per_log) > UNCHANGED * np.abs(g0.per_log)
             improved = float(np.mean(g1.per_log[changed] < g0.per_log[changed])) if changed.any() else 0.0
-            rel = 1.0 - g1.combined / g0.combined if g0.combined > 0 else 0.0
+            rel = _relative(g0, g1)
             significant = rel >= cfg.min_improvement and improved > 0.5 and d_bic <= -cfg.bic_threshold
             scored.append((g1.combined, f, {
                 "effect": name, "params": f.effect.to_dict(f.params, n_joints),
                 "ci95": f.effect.to_dict(f.ci, n_joints), "heldout_gap": g1.as_dict(),
                 "heldout_improvement": rel, "threshold": cfg.min_improvement,
                 "heldout_improved_fraction": improved, "delta_bic": float(d_bic),
-                "significant": bool(significant),
+                "significant": bool(significant), "refitted_jointly": f.joint,
+                "screen_improvement": screened,
                 "near_miss": bool(not significant and rel >= NEAR_MISS * cfg.min_improvement),
                 "quality": f.quality,
             }))
@@ -138,6 +145,11 @@ def named_lines(rep: dict) -> list[str]:
         if rf and rf.get("rss_ratio") is not None:
             lines.append(f"    refit with {', '.join(rf['frozen'])} frozen: training RSS x {rf['rss_ratio']:.3f}")
     return lines
+
+
+def _relative(g0: GapLike, g1: GapLike) -> float:
+    """How much of the held-out gap ``g0`` the gap ``g1`` removes (a fraction)."""
+    return 1.0 - g1.combined / g0.combined if g0.combined > 0 else 0.0
 
 
 def _fmt(v: float | list[float]) -> str:

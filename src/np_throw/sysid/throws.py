@@ -242,7 +242,7 @@ def diagnose_throws(throws: list[Throw], cfg: SysidRun, out: str | Path, progres
     test = ThrowSim(cfg.env, [throws[i] for i in te_idx])
     problem = Problem(
         candidates=OBJECT_EFFECTS,
-        fit=lambda eff, found: fit_effect(lambda free, x: _residuals(train, free, x), eff, sc, found),
+        fit=lambda eff, found, **kw: fit_effect(lambda free, x: _residuals(train, free, x), eff, sc, found, **kw),
         heldout=lambda found: _gap(test, found),
         train_rss=lambda found: float((_residuals(train, [e for e, _ in found],
                                                   np.concatenate([p for _, p in found] + [np.zeros(0)])) ** 2).sum()),
