@@ -140,9 +140,13 @@ def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: Effect
     found = list(found)
     fixed = np.concatenate([np.asarray(p, dtype=float) for _, p in found] + [np.zeros(0)])
     every = [e for e, _ in found] + [effect]
+
+    def held(z: np.ndarray) -> np.ndarray:  # candidate columns z below the found effects' fixed parameters
+        return np.concatenate([np.repeat(fixed[:, None], z.shape[1], axis=1), z], axis=0)
+
     if screen is None:
         grid = scan_points(effect, 3, cfg.scan_points)
-        r = resid(every, np.concatenate([np.repeat(fixed[:, None], grid.shape[1], axis=1), grid], axis=0))
+        r = resid(every, held(grid))
         c0 = grid[:, int(np.argmin((r**2).sum(axis=0)))]
     else:  # the joint refinement from the screen's start (not its end: that basin can trap it)
         c0 = screen.scan_best
@@ -155,7 +159,7 @@ def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: Effect
         free, x0 = [effect], c0
 
         def fun(z: np.ndarray) -> np.ndarray:
-            return resid(every, np.concatenate([np.repeat(fixed[:, None], z.shape[1], axis=1), z], axis=0))
+            return resid(every, held(z))
     bounds = [_bounds(e) for e in free]
     lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
     x, r, jac = levenberg_marquardt(fun, x0, lo, hi, cfg.max_iter)

@@ -74,8 +74,8 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
             bar.update(1)
             if name in names_in:
                 continue
-            # with effects found, first fitted with them fixed: only a candidate that reaches
-            # screen x the threshold so is refitted jointly with them (from there)
+            # with effects found, a candidate is first fitted with them held; only one whose screen
+            # reaches screen x the threshold is refitted jointly with them (from the same scan point)
             f = problem.fit(cls(), found, joint=not found)
             g1 = problem.heldout(f.found + [(f.effect, f.params)])
             screened = _relative(g0, g1) if found else None
