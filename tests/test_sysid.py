@@ -16,6 +16,7 @@ from np_throw.envs.effects import EFFECTS, get_effect, parse_effects
 from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim
 from np_throw.sysid.config import SysidRun, load_sysid_run
+from np_throw.sysid.dataset import hermite
 from np_throw.sysid.diagnose import diagnose, report
 from np_throw.sysid.excite import excitation, simulate_logs
 from np_throw.sysid.gains import fit_gains
@@ -86,6 +87,20 @@ def test_excitation_stays_within_limits_and_moves(setup) -> None:
         assert np.abs(qd_ur[:, [0, 4, 5]]).max() == 0.0  # the others hold
         np.testing.assert_allclose(q_ur[:, [0, 4, 5]], np.tile(PlanConfig().for_wrist("paper").ur_held, (len(q_ur), 1)))
     assert max(np.abs(s.qd).max() for s in streams) > 0.8 * r.qd_limit  # fast parts exist
+
+
+def test_trajectories_skip_contacts_and_hits_still_see_them(setup) -> None:
+    _, sim, streams = setup
+    s = streams[0]
+    grid = np.arange(int(s.time[-1] / sim.dt) + 1) * sim.dt
+    q_ref, qd_ref = (a[None] for a in hermite(s.time, s.q, s.qd, grid))
+    q, qd = sim.simulate(q_ref, qd_ref, q_ref[:, 0], qd_ref[:, 0])
+    full = sim._run(q_ref, qd_ref, q_ref[:, 0], qd_ref[:, 0], (), ("qpos", "qvel"), contacts=True)
+    np.testing.assert_allclose(q, full["qpos"], atol=1e-12)
+    np.testing.assert_allclose(qd, full["qvel"], atol=1e-12)
+    down, up = (np.tile(np.array(v), (1, 300, 1)) for v in ([1.2, 0.0, 0.0], [-1.2, 0.0, 0.0]))
+    refs = np.concatenate([down, up])
+    assert sim.hits_environment(refs, np.zeros_like(refs), refs[:, 0]).tolist() == [True, False]
 
 
 @pytest.mark.parametrize("name", list(HIDDEN))

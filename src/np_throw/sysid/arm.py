@@ -19,6 +19,7 @@ from np_throw.envs.model import build_model
 from np_throw.envs.physics import apply_state_effects
 
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
+FREE_FLAGS = int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 
 EffectList = list[tuple[Effect, np.ndarray]]  # (effect, parameters [S, k])
 
@@ -42,17 +43,20 @@ class ArmSim:
     def __init__(self, cfg: EnvConfig):
         self.cfg = cfg
         self.model = build_model(cfg, with_object=False)
+        self.free_model = build_model(cfg, with_object=False)  # the same arm, contacts and sensors off
+        self.free_model.opt.disableflags |= FREE_FLAGS
         self.dt = float(self.model.opt.timestep)
         self.tray = int(self.model.body("tray").id)
         self.dof = np.array([int(self.model.joint(j).dofadr[0]) for j in PLANAR_JOINTS])
         self.sensors = {self.model.sensor(i).name: int(self.model.sensor(i).adr[0]) for i in range(self.model.nsensor)}
-        self._batches: dict[int, tuple] = {}
+        self._batches: dict[tuple[int, bool], tuple] = {}
 
-    def _batch(self, n: int) -> tuple:
-        if n not in self._batches:
-            b = mujoco.batch.Batch(self.model, n, self.cfg.sim.nthread, persistent=True)
-            self._batches[n] = (b, {f: b.expand(f) for f in (*ARM_FIELDS, "actuator_forcerange")})
-        return self._batches[n]
+    def _batch(self, n: int, contacts: bool) -> tuple:
+        if (n, contacts) not in self._batches:
+            model = self.model if contacts else self.free_model
+            b = mujoco.batch.Batch(model, n, self.cfg.sim.nthread, persistent=True)
+            self._batches[n, contacts] = (b, {f: b.expand(f) for f in (*ARM_FIELDS, "actuator_forcerange")})
+        return self._batches[n, contacts]
 
     def simulate(self, q_ref: np.ndarray, qd_ref: np.ndarray, q0: np.ndarray, qd0: np.ndarray,
                  effects: EffectList = ()) -> tuple[np.ndarray, np.ndarray]:
@@ -61,18 +65,18 @@ class ArmSim:
         Entry k of the output is the state after physics step k, i.e. at t0 + (k + 1) dt, when
         the reference entry k is applied at t0 + k dt. ``effects`` are applied in order.
         """
-        out = self._run(q_ref, qd_ref, q0, qd0, effects, ("qpos", "qvel"))
+        out = self._run(q_ref, qd_ref, q0, qd0, effects, ("qpos", "qvel"), contacts=False)
         return out["qpos"], out["qvel"]
 
     def hits_environment(self, q_ref: np.ndarray, qd_ref: np.ndarray, q0: np.ndarray) -> np.ndarray:
         """Bool [S]: the arm or tray touches the floor or the stand while tracking the references."""
-        out = self._run(q_ref, qd_ref, q0, np.zeros_like(q0), (), ("sensordata",))
+        out = self._run(q_ref, qd_ref, q0, np.zeros_like(q0), (), ("sensordata",), contacts=True)
         sd = out["sensordata"]
         cols = [self.sensors[n] for n in ("robot_floor_contact", "robot_stand_contact")]
         return (sd[..., cols] > 0).any(axis=(1, 2))
 
     def _run(self, q_ref: np.ndarray, qd_ref: np.ndarray, q0: np.ndarray, qd0: np.ndarray,
-             effects: EffectList, record: tuple[str, ...]) -> dict[str, np.ndarray]:
+             effects: EffectList, record: tuple[str, ...], contacts: bool) -> dict[str, np.ndarray]:
         s, t, j = q_ref.shape
         params = ModelParams.nominal(self.cfg.robot.stiffness, self.cfg.robot.damping, s)
         q_ref, qd_ref = filtered_reference(q_ref, qd_ref, effects, self.dt)
@@ -83,7 +87,7 @@ class ArmSim:
                 state_effects.append((eff, p))
             elif eff.kind == "model":
                 eff.apply(params, p)
-        b, views = self._batch(s)
+        b, views = self._batch(s, contacts)
         params.write(views, self.dof, self.tray, float(self.model.body_mass[self.tray]),
                      self.model.body_inertia[self.tray])
         limit = np.array(self.model.actuator_forcerange[:, 1])
