@@ -48,6 +48,7 @@ class Fit:
     quality: dict | None = None  # fit_quality of all the fit's parameters
     joint: bool = True  # False: the found effects were held fixed (a screen)
     scan_best: np.ndarray | None = None  # the candidate's best scan point, where the refinement started
+    scan_residual: np.ndarray | None = None  # the residual there (with the found effects as they were)
 
 
 def split_columns(free: list[Effect], x: np.ndarray) -> EffectList:
@@ -88,12 +89,13 @@ def _autocorr_inflation(r: np.ndarray) -> float:
 SCAN_COMBINATIONS = 64  # an effect of several parameters is also scanned on a grid of about this many points
 
 
-def scan_points(effect: Effect, n_joints: int, count: int) -> np.ndarray:
+def scan_points(effect: Effect, n_joints: int, count: int, prior: np.ndarray | None = None) -> np.ndarray:
     """Coarse scan [k, points]: the null and ``count`` values spread over each parameter's
     bounds together (per-joint parameters take the same value on every joint); for an effect of
     several parameters also a full grid of ``levels`` interior values each (``SCAN_COMBINATIONS``
     points), since their effects can cancel along the diagonal (a speed cap the excitation never
-    reaches makes an acceleration limit beside it invisible)."""
+    reaches makes an acceleration limit beside it invisible). ``prior``: the effect's parameters
+    fitted in an earlier round, which take the grid's place (that fit started from the grid)."""
 
     def column(fractions: tuple[float, ...]) -> np.ndarray:
         col = []
@@ -103,7 +105,9 @@ def scan_points(effect: Effect, n_joints: int, count: int) -> np.ndarray:
 
     n = len(effect.params)
     cols = [effect.null(n_joints)] + [column((a,) * n) for a in np.linspace(0.0, 1.0, count)]
-    if n > 1:
+    if prior is not None:
+        cols.append(np.asarray(prior, dtype=np.float64))
+    elif n > 1:
         levels = max(2, int(round(SCAN_COMBINATIONS ** (1.0 / n))))
         inner = (np.arange(levels) + 0.5) / levels
         cols += [column(c) for c in itertools.product(inner, repeat=n)]
@@ -131,12 +135,13 @@ def arm_residuals(ds: Dataset, sim: ArmSim, base: EffectList, cfg: SysidConfig) 
 
 
 def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: EffectList = (), joint: bool = True,
-               screen: Fit | None = None) -> Fit:
+               screen: Fit | None = None, prior: np.ndarray | None = None) -> Fit:
     """Fit ``effect`` on top of the effects ``found``: scan it with them fixed, then refine it by
     least squares, jointly with their parameters (``joint``) or with them fixed (a screen that
     costs a Jacobian of the candidate's parameters only). ``screen``: the screen fit of the same
-    effect, whose scan the refinement starts from. ``resid`` evaluates the model (with its fixed
-    part) for free effects."""
+    effect, whose scan the refinement starts from. ``prior``: the effect's fit of an earlier
+    round, scanned in place of the grid (``scan_points``). ``resid`` evaluates the model (with
+    its fixed part) for free effects."""
     found = list(found)
     fixed = np.concatenate([np.asarray(p, dtype=float) for _, p in found] + [np.zeros(0)])
     every = [e for e, _ in found] + [effect]
@@ -145,11 +150,12 @@ def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: Effect
         return np.concatenate([np.repeat(fixed[:, None], z.shape[1], axis=1), z], axis=0)
 
     if screen is None:
-        grid = scan_points(effect, 3, cfg.scan_points)
+        grid = scan_points(effect, 3, cfg.scan_points, prior)
         r = resid(every, held(grid))
-        c0 = grid[:, int(np.argmin((r**2).sum(axis=0)))]
+        best = int(np.argmin((r**2).sum(axis=0)))
+        c0, r0 = grid[:, best], r[:, best]
     else:  # the joint refinement from the screen's start (not its end: that basin can trap it)
-        c0 = screen.scan_best
+        c0, r0 = screen.scan_best, screen.scan_residual
     if joint:
         free, x0 = every, np.concatenate([fixed, c0])
 
@@ -162,7 +168,7 @@ def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: Effect
             return resid(every, held(z))
     bounds = [_bounds(e) for e in free]
     lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
-    x, r, jac = levenberg_marquardt(fun, x0, lo, hi, cfg.max_iter)
+    x, r, jac = levenberg_marquardt(fun, x0, lo, hi, cfg.max_iter, r0=r0)  # the scan simulated x0
     rss, m, k = float(r @ r), r.size, effect.size(3)
     s2 = rss / max(m - x.size, 1) * _autocorr_inflation(r)
     try:
@@ -178,7 +184,7 @@ def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: Effect
     if not joint:  # the found effects as they were (their intervals are not this fit's)
         parts = found + parts
         cis = [np.full(e.size(3), np.nan) for e, _ in found] + cis
-    return Fit(effect, parts[-1][1], cis[-1], parts[:-1], cis[:-1], rss, m, bic(rss, m, k), quality, joint, c0)
+    return Fit(effect, parts[-1][1], cis[-1], parts[:-1], cis[:-1], rss, m, bic(rss, m, k), quality, joint, c0, r0)
 
 
 def fit_quality(x: np.ndarray, ci: np.ndarray, cov: np.ndarray, lo: np.ndarray, hi: np.ndarray, null: np.ndarray,
@@ -235,15 +241,18 @@ def refit_frozen(resid: Residuals, fit: Fit, cfg: SysidConfig) -> dict | None:
 
 def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, lo: np.ndarray,
                         hi: np.ndarray, max_iter: int, rel_tol: float = 1e-5,
-                        dampings: tuple[float, ...] = (1e-4, 1e-2, 1.0)) -> tuple[np.ndarray, ...]:
+                        dampings: tuple[float, ...] = (1e-4, 1e-2, 1.0),
+                        r0: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """Minimize ||fun(x)||^2 within [lo, hi]; ``fun`` maps columns [k, P] to residuals [m, P].
+    ``r0``: the residual at x0 when the caller has it (x0 within the bounds).
 
     Works in coordinates scaled to the bounds. Returns x, the residual at x and the
     Jacobian there (per unit of x)."""
     span = hi - lo
     k = len(x0)
     x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
-    r = fun(x[:, None])[:, 0]
+    reuse = r0 is not None and np.array_equal(x, x0)
+    r = np.asarray(r0, dtype=np.float64) if reuse else fun(x[:, None])[:, 0]
     cost = float(r @ r)
     jac = np.zeros((r.size, k))
     for _ in range(max_iter):

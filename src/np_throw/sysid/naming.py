@@ -42,7 +42,7 @@ class Problem:
     """What the rounds need: candidates, a training fit, held-out and training scores."""
 
     candidates: dict[str, type[Effect]]
-    fit: Callable[..., Fit]  # fit(candidate, found, joint=True, screen=None): on top of the found effects
+    fit: Callable[..., Fit]  # fit(candidate, found, joint=True, screen=None, prior=None): on top of the found effects
     heldout: Callable[[EffectList], Any]  # GapLike of (fixed model +) found effects on held-out data
     train_rss: Callable[[EffectList], float]  # training residual sum of squares
     refit: Callable[[Fit], dict | None] | None = None  # refit with the unidentified parameters frozen
@@ -64,6 +64,7 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
     found: EffectList = []
     found_ci: list[np.ndarray] = []
     rounds: list[Round] = []
+    prior: dict[str, np.ndarray] = {}  # each candidate's parameters as the round before fitted them
     bar = tqdm(total=cfg.max_rounds * len(problem.candidates), desc="naming", disable=not progress, leave=False)
     for _ in range(cfg.max_rounds):
         g0 = problem.heldout(found)
@@ -76,7 +77,7 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
                 continue
             # with effects found, a candidate is first fitted with them held; only one whose screen
             # reaches screen x the threshold is refitted jointly with them (from the same scan point)
-            f = problem.fit(cls(), found, joint=not found)
+            f = problem.fit(cls(), found, joint=not found, prior=prior.get(name))
             g1 = problem.heldout(f.found + [(f.effect, f.params)])
             screened = _relative(g0, g1) if found else None
             if found and screened >= cfg.screen * cfg.min_improvement:
@@ -100,6 +101,7 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
                 "quality": f.quality,
             }))
         scored.sort(key=lambda s: s[0])
+        prior = {f.effect.name: f.params for _, f, _ in scored}
         sig = [(g, f) for g, f, r in scored if r["significant"]]
         # a flexible candidate that contains a simpler one fits the held-out logs a hair better:
         # among those within occam_margin of the best, the lowest BIC is named
