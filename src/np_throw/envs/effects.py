@@ -167,6 +167,11 @@ class Effect:
 EFFECTS: dict[str, type[Effect]] = {}
 
 
+def _time_major(x: np.ndarray) -> np.ndarray:
+    """[S, T, J] -> a contiguous [T, S, J] copy, for filters that step through time."""
+    return np.ascontiguousarray(x.transpose(1, 0, 2))
+
+
 def register(cls: type[Effect]) -> type[Effect]:
     """Class decorator adding an effect to ``EFFECTS``."""
     EFFECTS[cls.name] = cls
@@ -226,14 +231,18 @@ class TrackingLag(Effect):
     def filter(self, q: np.ndarray, qd: np.ndarray, p: np.ndarray, state: dict,
                dt: float) -> tuple[np.ndarray, np.ndarray]:
         alpha = (1.0 - np.exp(-dt / np.maximum(p[:, 0], 1e-9)))[:, None]  # [S, 1]
-        yq, yqd = state["q"], state["qd"]
-        out_q, out_qd = np.empty_like(q), np.empty_like(qd)
-        for k in range(q.shape[1]):
-            yq = yq + alpha * (q[:, k] - yq)
-            yqd = yqd + alpha * (qd[:, k] - yqd)
-            out_q[:, k], out_qd[:, k] = yq, yqd
-        state["q"], state["qd"] = yq, yqd
-        return out_q, out_qd
+        j = q.shape[2]
+        x = _time_major(np.concatenate([q, qd], 2))
+        y = np.concatenate([state["q"], state["qd"]], 1)
+        out, d = np.empty_like(x), np.empty_like(y)
+        for k in range(len(x)):
+            np.subtract(x[k], y, out=d)
+            d *= alpha
+            y += d
+            out[k] = y
+        state["q"], state["qd"] = y[:, :j], y[:, j:]
+        out = out.transpose(1, 0, 2)
+        return out[..., :j], out[..., j:]
 
 
 @register
