@@ -93,16 +93,19 @@ def train_actuator(ds: Dataset, model: EffectList, q_sim: np.ndarray, qd_sim: np
 
     def loss_fn() -> torch.Tensor:
         dq, dqd = tq_t[:, 0], tqd_t[:, 0]
-        err = torch.zeros((), dtype=torch.float64)
+        dqs, dqds = [], []
         for n in range(w):
             x = torch.stack([qd_t[:, n], qdd_t[:, n], dq, dqd, lead_t[:, n]], dim=1)  # actuator_net.features
             z = torch.clamp(x / scale, -INPUT_CLIP, INPUT_CLIP).transpose(1, 2)
             a = out_t * net(torch.cat([z, eye], -1))[..., 0]
             dq = dq + dqd * h + 0.5 * a * h * h
             dqd = dqd + a * h
-            e = ((dq - tq_t[:, n + 1]) / pos_scale) ** 2 + ((dqd - tqd_t[:, n + 1]) / vel_scale) ** 2
-            err = err + (e * m_t[:, n + 1]).sum()
-        return err / n_valid
+            dqs.append(dq)
+            dqds.append(dqd)
+        # the error of the whole unroll at once (a few large autograd nodes, not a dozen per period)
+        e = (((torch.stack(dqs, 1) - tq_t[:, 1:]) / pos_scale) ** 2
+             + ((torch.stack(dqds, 1) - tqd_t[:, 1:]) / vel_scale) ** 2)
+        return (e * m_t[:, 1:]).sum() / n_valid
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # tiny matrices: one thread is fastest, and leaves the cores to others
