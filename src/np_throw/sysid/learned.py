@@ -75,31 +75,33 @@ def train_actuator(ds: Dataset, model: EffectList, q_sim: np.ndarray, qd_sim: np
 
     qd_t, qdd_t, lead_t, tq_t, tqd_t = pick(qd_b), pick(qdd_b), pick(lead), pick(tq), pick(tqd)
     m_t = pick(inside)[..., None]
-    scale, out_t = torch.as_tensor(in_scale), torch.as_tensor(out_scale)
+    scale, out_h = torch.as_tensor(in_scale.T.copy()), torch.as_tensor(out_scale * h)  # [3, 5], [3]
     eye = torch.eye(N_JOINTS, dtype=torch.float64).expand(len(lo), -1, -1)
     n_valid = float(m_t[:, 1:].sum()) * 3 * 2
 
     torch.manual_seed(cfg.seed)
     sizes = [N_INPUTS, *[int(x) for x in cfg.hidden], 1]
-    layers: list[torch.nn.Module] = []
-    for k in range(len(sizes) - 1):
-        layers += [torch.nn.Linear(sizes[k], sizes[k + 1], dtype=torch.float64)] + (
-            [torch.nn.Tanh()] if k < len(sizes) - 2 else [])
-    net = torch.nn.Sequential(*layers)
-    torch.nn.init.zeros_(net[-1].weight)  # start at "no effect"
-    torch.nn.init.zeros_(net[-1].bias)
-    opt = torch.optim.Adam(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    linears = [torch.nn.Linear(sizes[k], sizes[k + 1], dtype=torch.float64) for k in range(len(sizes) - 1)]
+    torch.nn.init.zeros_(linears[-1].weight)  # start at "no effect"
+    torch.nn.init.zeros_(linears[-1].bias)
+    params = [p for m in linears for p in m.parameters()]
+    opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.iterations)
+
+    def net(y: torch.Tensor) -> torch.Tensor:  # tanh layers, called as functions (no module overhead)
+        for m in linears[:-1]:
+            y = torch.tanh(torch.nn.functional.linear(y, m.weight, m.bias))
+        return torch.nn.functional.linear(y, linears[-1].weight, linears[-1].bias)
 
     def loss_fn() -> torch.Tensor:
         dq, dqd = tq_t[:, 0], tqd_t[:, 0]
         dqs, dqds = [], []
         for n in range(w):
-            x = torch.stack([qd_t[:, n], qdd_t[:, n], dq, dqd, lead_t[:, n]], dim=1)  # actuator_net.features
-            z = torch.clamp(x / scale, -INPUT_CLIP, INPUT_CLIP).transpose(1, 2)
-            a = out_t * net(torch.cat([z, eye], -1))[..., 0]
-            dq = dq + dqd * h + 0.5 * a * h * h
-            dqd = dqd + a * h
+            x = torch.stack([qd_t[:, n], qdd_t[:, n], dq, dqd, lead_t[:, n]], dim=2)  # actuator_net.features
+            z = torch.clamp(x / scale, -INPUT_CLIP, INPUT_CLIP)  # [B, joint, feature]
+            a_h = net(torch.cat([z, eye], -1))[..., 0] * out_h  # the acceleration times h
+            dq = dq + (dqd + 0.5 * a_h) * h
+            dqd = dqd + a_h
             dqs.append(dq)
             dqds.append(dqd)
         # the error of the whole unroll at once (a few large autograd nodes, not a dozen per period)
@@ -114,12 +116,11 @@ def train_actuator(ds: Dataset, model: EffectList, q_sim: np.ndarray, qd_sim: np
             opt.zero_grad()
             loss = loss_fn()
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
             opt.step()
             sched.step()
     finally:
         torch.set_num_threads(threads)
-    linears = [m for m in net if isinstance(m, torch.nn.Linear)]
     weights = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in linears]
     return LearnedActuator(weights, in_scale, out_scale, h)
 
