@@ -37,6 +37,7 @@ def test_local_sweep_writes_tables_and_resumes(tmp_path):
     rows = pd.read_csv(out / "results.csv")
     assert rows["status"].tolist() == ["kept", "resumed"]
     assert (out / "summary.md").read_text().count("|") > 10
+    assert (out / "summary.png").stat().st_size > 10_000
 
 
 def test_bad_grids_are_refused(tmp_path):

@@ -20,7 +20,8 @@ after the other here, or as Ray tasks with ``--ray ADDRESS`` (``--ray local`` st
 instance; ``pip install -e ".[sweep]"``; on a cluster ``DIR`` must be on storage every node
 sees). Either way the sweep writes ``DIR/results.csv`` (one row per cell and seed: frames,
 training time, in-run best, evaluated success), ``DIR/summary.csv`` and ``DIR/summary.md``
-(mean and standard deviation of the success per cell).
+(mean and standard deviation of the success per cell) and ``DIR/summary.png`` (those as bars,
+and the cells' in-run evaluations against frames).
 """
 
 from __future__ import annotations
@@ -211,7 +212,47 @@ def write_results(rows: list[dict[str, Any]], out: Path) -> pd.DataFrame:
 
     (out / "summary.md").write_text("# Sweep summary\n\nEvaluated success (%) per cell over its seeds.\n\n"
                                     + markdown_table(summary) + "\n")
+    plot_summary(summary, df, out / "summary.png")
     return summary
+
+
+def plot_summary(summary: pd.DataFrame, rows: pd.DataFrame, path: Path) -> Path:
+    """``summary.png``: each cell's evaluated success (mean and std over seeds; the first cell,
+    the reference, starred as in the paper's Fig. 5) and the in-run deterministic evaluations
+    against frames (one line per cell and seed, where its run logged them)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (bars, curves) = plt.subplots(1, 2, figsize=(12, 0.9 + 0.45 * len(summary) + 2.5))
+    y = list(range(len(summary)))[::-1]
+    bars.barh(y, summary["success_mean"], xerr=summary["success_std"], color="tab:blue", alpha=0.8, capsize=3)
+    bars.plot(summary["success_mean"].iloc[0] + 3, y[0], "*", color="gold", ms=14, mec="k")
+    for yi, m in zip(y, summary["success_mean"], strict=True):
+        bars.text(m + 7, yi, f"{m:.1f} %", va="center", fontsize=8)
+    bars.set_yticks(y, summary["cell"])
+    bars.set_xlim(0, 110)
+    bars.set_xlabel("evaluated success (%)")
+    for row in rows.itertuples():
+        progress = Path(row.run_dir) / "progress.csv"
+        if not progress.is_file():
+            continue
+        d = pd.read_csv(progress)
+        (line,) = curves.plot(d["frames"], 100 * d["success_rate"], lw=1, label=f"{row.cell} (seed {row.seed})")
+        if "eval_success" in d and d["eval_success"].notna().any():
+            e = d.dropna(subset=["eval_success"])
+            curves.plot(e["frames"], 100 * e["eval_success"], "o", ms=5, color=line.get_color())
+    curves.set_xlabel("env frames")
+    curves.set_ylabel("training success (%); dots: in-run deterministic evaluations")
+    if curves.lines:
+        curves.legend(fontsize=7)
+    for ax in (bars, curves):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
 
 
 def main(argv: list[str] | None = None) -> pd.DataFrame:
