@@ -21,7 +21,7 @@ instance; ``pip install -e ".[sweep]"``; on a cluster ``DIR`` must be on storage
 sees). Either way the sweep writes ``DIR/results.csv`` (one row per cell and seed: frames,
 training time, in-run best, evaluated success), ``DIR/summary.csv`` and ``DIR/summary.md``
 (mean and standard deviation of the success per cell) and ``DIR/summary.png`` (those as bars,
-and the cells' in-run evaluations against frames).
+and each cell's training curve with its in-run evaluations).
 """
 
 from __future__ import annotations
@@ -218,8 +218,8 @@ def write_results(rows: list[dict[str, Any]], out: Path) -> pd.DataFrame:
 
 def plot_summary(summary: pd.DataFrame, rows: pd.DataFrame, path: Path) -> Path:
     """``summary.png``: each cell's evaluated success (mean and std over seeds; the first cell,
-    the reference, starred as in the paper's Fig. 5) and the in-run deterministic evaluations
-    against frames (one line per cell and seed, where its run logged them)."""
+    the reference, starred as in the paper's Fig. 5) and, against frames, each cell and seed's
+    training success with its in-run deterministic evaluations as dots."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -167,11 +167,6 @@ class Effect:
 EFFECTS: dict[str, type[Effect]] = {}
 
 
-def _time_major(x: np.ndarray) -> np.ndarray:
-    """[S, T, J] -> a contiguous [T, S, J] copy, for filters that step through time."""
-    return np.ascontiguousarray(x.transpose(1, 0, 2))
-
-
 def register(cls: type[Effect]) -> type[Effect]:
     """Class decorator adding an effect to ``EFFECTS``."""
     EFFECTS[cls.name] = cls
@@ -232,7 +227,7 @@ class TrackingLag(Effect):
                dt: float) -> tuple[np.ndarray, np.ndarray]:
         alpha = (1.0 - np.exp(-dt / np.maximum(p[:, 0], 1e-9)))[:, None]  # [S, 1]
         j = q.shape[2]
-        x = _time_major(np.concatenate([q, qd], 2))
+        x = np.ascontiguousarray(np.concatenate([q, qd], 2).transpose(1, 0, 2))  # [T, S, 2J], time-major
         y = np.concatenate([state["q"], state["qd"]], 1)
         out, d = np.empty_like(x), np.empty_like(y)
         for k in range(len(x)):
