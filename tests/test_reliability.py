@@ -11,6 +11,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -314,6 +315,12 @@ main(sys.argv[1:])
 """
 
 
+def progress_lines(run_dir: Path) -> int:
+    """Lines of a run's progress.csv as they are on disk (a torn last line counts)."""
+    with (run_dir / "progress.csv").open("rb") as fh:
+        return sum(1 for _ in fh)
+
+
 def test_training_killed_at_random_moments_resumes_to_the_same_end(tmp_path: Path) -> None:
     """SIGKILL at random moments and once in the middle of a checkpoint write; each restart
     resumes; the run ends with every iteration once and the frames of an uninterrupted run."""
@@ -328,17 +335,22 @@ def test_training_killed_at_random_moments_resumes_to_the_same_end(tmp_path: Pat
                            env=env, capture_output=True, text=True, timeout=600)
     assert first.returncode == -signal.SIGKILL  # died inside its 5th checkpoint write
     rng = random.Random(0)
-    rows = [len(pd.read_csv(run_dir / "progress.csv"))]
-    for _ in range(4):  # killed at random moments
+    rows = [progress_lines(run_dir)]
+    kills = 0
+    for _ in range(4):  # killed at random moments of training (start-up time varies with the machine)
         proc = subprocess.Popen([sys.executable, "-m", "np_throw.train", "--run-dir", str(run_dir), "--resume"],
                                 cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        try:
-            proc.wait(timeout=rng.uniform(4.0, 8.0))
-        except subprocess.TimeoutExpired:
+        deadline = time.monotonic() + 300
+        while proc.poll() is None and progress_lines(run_dir) <= rows[-1] and time.monotonic() < deadline:
+            time.sleep(0.05)  # until this run has logged an iteration of its own
+        time.sleep(rng.uniform(0.0, 0.6))  # then somewhere in a later iteration or checkpoint write
+        if proc.poll() is None:
             proc.send_signal(signal.SIGKILL)
-            proc.wait()
-        rows.append(len(pd.read_csv(run_dir / "progress.csv")))
-    assert any(b > a for a, b in zip(rows[:-1], rows[1:], strict=True)), f"no kill landed mid-training: {rows}"
+            kills += 1
+        proc.wait()
+        rows.append(progress_lines(run_dir))
+    assert kills >= 1 and any(b > a for a, b in zip(rows[:-1], rows[1:], strict=True)), \
+        f"no kill landed mid-training: {kills} kills, progress lines {rows}"
     last = subprocess.run([sys.executable, "-m", "np_throw.train", "--run-dir", str(run_dir), "--resume"], cwd=ROOT,
                           env=env, capture_output=True, text=True, timeout=600)
     assert last.returncode == 0, last.stderr[-2000:]
