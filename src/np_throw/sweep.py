@@ -220,10 +220,7 @@ def plot_summary(summary: pd.DataFrame, rows: pd.DataFrame, path: Path) -> Path:
     """``summary.png``: each cell's evaluated success (mean and std over seeds; the first cell,
     the reference, starred as in the paper's Fig. 5) and, against frames, each cell and seed's
     training success with its in-run deterministic evaluations as dots."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from np_throw.plot import load_progress, plt  # np_throw.plot selects the Agg backend first
 
     fig, (bars, curves) = plt.subplots(1, 2, figsize=(12, 0.9 + 0.45 * len(summary) + 2.5))
     y = list(range(len(summary)))[::-1]
@@ -235,10 +232,9 @@ def plot_summary(summary: pd.DataFrame, rows: pd.DataFrame, path: Path) -> Path:
     bars.set_xlim(0, 110)
     bars.set_xlabel("evaluated success (%)")
     for row in rows.itertuples():
-        progress = Path(row.run_dir) / "progress.csv"
-        if not progress.is_file():
+        if not (Path(row.run_dir) / "progress.csv").is_file():
             continue
-        d = pd.read_csv(progress)
+        d = load_progress(row.run_dir)
         (line,) = curves.plot(d["frames"], 100 * d["success_rate"], lw=1, label=f"{row.cell} (seed {row.seed})")
         if "eval_success" in d and d["eval_success"].notna().any():
             e = d.dropna(subset=["eval_success"])
