@@ -20,6 +20,7 @@ from np_throw.envs.physics import apply_state_effects
 
 CTRL_SPEC = int(mujoco.mjtState.mjSTATE_CTRL)
 FREE_FLAGS = int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+BARE_FLAGS = FREE_FLAGS | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
 
 EffectList = list[tuple[Effect, np.ndarray]]  # (effect, parameters [S, k])
 
@@ -43,20 +44,28 @@ class ArmSim:
     def __init__(self, cfg: EnvConfig):
         self.cfg = cfg
         self.model = build_model(cfg, with_object=False)
-        self.free_model = build_model(cfg, with_object=False)  # the same arm, contacts and sensors off
+        # the same arm with contacts and sensors off (a fit reads neither), and with the whole
+        # constraint pipeline off too for a batch without dry friction (its only other rows are
+        # the joint limits, which a log never reaches: checked after the rollout)
+        self.free_model = build_model(cfg, with_object=False)
         self.free_model.opt.disableflags |= FREE_FLAGS
+        self.bare_model = build_model(cfg, with_object=False)
+        self.bare_model.opt.disableflags |= BARE_FLAGS
+        jnt = [int(self.model.joint(j).id) for j in PLANAR_JOINTS]
+        limited = self.model.jnt_limited[jnt, None].astype(bool)
+        self.q_range = np.where(limited, self.model.jnt_range[jnt], [-np.inf, np.inf])  # [3, 2]
         self.dt = float(self.model.opt.timestep)
         self.tray = int(self.model.body("tray").id)
         self.dof = np.array([int(self.model.joint(j).dofadr[0]) for j in PLANAR_JOINTS])
         self.sensors = {self.model.sensor(i).name: int(self.model.sensor(i).adr[0]) for i in range(self.model.nsensor)}
-        self._batches: dict[tuple[int, bool], tuple] = {}
+        self._batches: dict[tuple[int, int], tuple] = {}  # (sims, id(model))
 
-    def _batch(self, n: int, contacts: bool) -> tuple:
-        if (n, contacts) not in self._batches:
-            model = self.model if contacts else self.free_model
+    def _batch(self, n: int, model: mujoco.MjModel) -> tuple:
+        key = (n, id(model))
+        if key not in self._batches:
             b = mujoco.batch.Batch(model, n, self.cfg.sim.nthread, persistent=True)
-            self._batches[n, contacts] = (b, {f: b.expand(f) for f in (*ARM_FIELDS, "actuator_forcerange")})
-        return self._batches[n, contacts]
+            self._batches[key] = (b, {f: b.expand(f) for f in (*ARM_FIELDS, "actuator_forcerange")})
+        return self._batches[key]
 
     def simulate(self, q_ref: np.ndarray, qd_ref: np.ndarray, q0: np.ndarray, qd0: np.ndarray,
                  effects: EffectList = ()) -> tuple[np.ndarray, np.ndarray]:
@@ -87,7 +96,26 @@ class ArmSim:
                 state_effects.append((eff, p))
             elif eff.kind == "model":
                 eff.apply(params, p)
-        b, views = self._batch(s, contacts)
+        ctrl = params.kp[:, None] * q_ref + params.kd[:, None] * qd_ref
+        if contacts:
+            return self._rollout(self.model, params, ctrl, q0, qd0, state_effects, record)
+        if not params.frictionloss.any():  # no dry friction: try without the constraint pipeline
+            out = self._rollout(self.bare_model, params, ctrl, q0, qd0, state_effects, tuple({"qpos", *record}))
+            if self._within_limits(out["qpos"]):
+                return {name: out[name] for name in record}
+        return self._rollout(self.free_model, params, ctrl, q0, qd0, state_effects, record)
+
+    def _within_limits(self, qpos: np.ndarray) -> bool:
+        """No joint reached its limit (where the bare model's missing limit would have acted)."""
+        q = qpos[..., self.dof]
+        return bool(((q > self.q_range[:, 0]) & (q < self.q_range[:, 1])).all())
+
+    def _rollout(self, model: mujoco.MjModel, params: ModelParams, ctrl: np.ndarray, q0: np.ndarray, qd0: np.ndarray,
+                 state_effects: EffectList, record: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """Step ``model`` with per-sim ``params`` through the controls [S, T, 3] from q0, qd0,
+        the state effects applied before every chunk of the env's switch period."""
+        s, t, _ = ctrl.shape
+        b, views = self._batch(s, model)
         params.write(views, self.dof, self.tray, float(self.model.body_mass[self.tray]),
                      self.model.body_inertia[self.tray])
         limit = np.array(self.model.actuator_forcerange[:, 1])
@@ -99,7 +127,6 @@ class ArmSim:
         qpos[:] = q0
         qvel[:] = qd0
         b.forward(ids, stage=mujoco.mjtStage.mjSTAGE_ACC)
-        ctrl = params.kp[:, None] * q_ref + params.kd[:, None] * qd_ref
         if not state_effects:
             return b.rollout(t, control=ctrl, control_spec=CTRL_SPEC, record=record)
         chunk = max(1, int(round(self.cfg.sim.switch_period / self.dt)))  # the env's chunk of physics steps
