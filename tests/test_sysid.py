@@ -103,6 +103,17 @@ def test_trajectories_skip_contacts_and_hits_still_see_them(setup) -> None:
     assert sim.hits_environment(refs, np.zeros_like(refs), refs[:, 0]).tolist() == [True, False]
 
 
+def test_a_joint_driven_past_its_limit_stops_there(setup) -> None:
+    # the trajectories run without the constraint pipeline unless a joint reaches its limit
+    _, sim, _ = setup
+    hi = sim.q_range[1, 1]
+    q_ref = np.zeros((2, 3000, 3))
+    q_ref[0, :, 1] = hi + 1.0  # the elbow commanded past its limit; the second arm stays inside
+    q, _ = sim.simulate(q_ref, np.zeros_like(q_ref), np.zeros((2, 3)), np.zeros((2, 3)))
+    # MuJoCo's soft limit lets it overshoot a little and settle just past; without the limit it reaches hi + 1
+    assert abs(q[0, -1, 1] - hi) < 0.05 and q[0, :, 1].max() < hi + 0.5 and np.abs(q[1]).max() < 0.1
+
+
 @pytest.mark.parametrize("name", list(HIDDEN))
 def test_diagnose_names_hidden_effect(setup, name: str) -> None:
     cfg, sim, streams = setup
@@ -536,3 +547,38 @@ def test_screen_holds_the_found_effects_and_the_joint_refit_moves_them() -> None
     joint = fit_effect(resid, visc, sc, found, screen=screen)
     assert joint.joint and joint.rss < 1e-3 * screen.rss
     np.testing.assert_allclose(np.concatenate([joint.found[0][1], joint.params]), target, rtol=1e-3)
+
+
+def test_rounds_fitted_in_threads_rank_as_one_after_the_other() -> None:
+    import time
+
+    from np_throw.sysid.fitting import Fit, bic
+    from np_throw.sysid.naming import Problem, name_effects
+
+    sc = load_sysid_run(None, []).sysid
+    # how much of the gap each candidate removes; pairs tie, and a tie ranks in the candidates' order
+    worth = {name: 0.05 * (i // 2) for i, name in enumerate(EFFECTS)}
+    m = 1000
+
+    class FakeGap:
+        def __init__(self, found: list) -> None:
+            self.combined = 1.0 - sum(worth[e.name] for e, _ in found) / 2
+            self.per_log = np.full(3, self.combined)
+
+        def as_dict(self) -> dict:
+            return {"combined": self.combined}
+
+    def fit(eff, found, joint=True, screen=None, prior=None) -> Fit:
+        time.sleep(float(np.random.default_rng().uniform(0, 0.02)))  # finish in any order
+        rss = m * FakeGap(found + [(eff, None)]).combined ** 2
+        p = eff.null(3)
+        return Fit(eff, p, np.zeros_like(p), list(found), [], rss, m, bic(rss, m, p.size), None, joint, p, None)
+
+    def problem(workers: int) -> Problem:
+        return Problem(EFFECTS, fit, FakeGap, lambda found: m * FakeGap(found).combined ** 2, workers=workers)
+
+    one_by_one = name_effects(problem(1), sc, progress=False)
+    side_by_side = name_effects(problem(3), sc, progress=False)
+    assert [r.ranking for r in side_by_side[0]] == [r.ranking for r in one_by_one[0]]
+    named = [e.name for e, _ in one_by_one[1]]
+    assert [e.name for e, _ in side_by_side[1]] == named and len(named) == 3

@@ -84,6 +84,8 @@ class SysidConfig:
     throw_scan_points: int = 33  # the same for diagnose-throws (crossing points respond to the
     # object parameters unevenly: tumbling, slip onset), a denser scan finds the right basin
     max_iter: int = 25  # least-squares iterations
+    workers: int = 2  # diagnose: the candidates of a round are fitted in this many threads side by side
+    # (one's numpy and Python run while another's rollouts do; the results do not depend on it)
     window: float = 0.4  # s, time windows of the "where" report
     gain_samples: int = 128  # fit: random (stiffness, damping) sets tried in parallel
     gain_factor: float = 3.0  # fit: search stiffness and damping within [1/f, f] x the start
@@ -100,7 +102,7 @@ class SysidConfig:
         check(0 < self.holdout < 1, "sysid.holdout", f"must be in (0, 1), got {self.holdout}")
         check(self.gain_factor > 1, "sysid.gain_factor", f"must be > 1, got {self.gain_factor}")
         check(0 <= self.screen <= 1, "sysid.screen", f"must be in [0, 1], got {self.screen}")
-        for name in ("max_rounds", "scan_points", "throw_scan_points", "max_iter", "gain_samples"):
+        for name in ("max_rounds", "scan_points", "throw_scan_points", "max_iter", "gain_samples", "workers"):
             check(int(getattr(self, name)) >= 1, f"sysid.{name}", "must be >= 1")
         e = self.excite
         check(e.num_trajectories >= 1 and e.duration > 0 and e.rate > 0, "sysid.excite",

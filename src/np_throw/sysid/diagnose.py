@@ -16,12 +16,19 @@
    held-out gap by ``min_improvement``.
 5. Fix and show: the augmented model as an env config (``model.yaml``), ``report.json``,
    plots before / after.
+
+Speed: a round's candidates are fitted in ``sysid.workers`` threads, each with its own
+simulator, and step 4 starts beside the last round the config allows (on the model as it
+stands; redone if that round names an effect). Neither changes a result.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +41,7 @@ from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.config import SysidRun
 from np_throw.sysid.dataset import Dataset
-from np_throw.sysid.fitting import Gap, arm_residuals, fit_effect, gap, refit_frozen
+from np_throw.sysid.fitting import Gap, arm_residuals, fit_cost, fit_effect, gap, refit_frozen
 from np_throw.sysid.learned import learn_actuator
 from np_throw.sysid.logs import RobotLog
 from np_throw.sysid.naming import Problem, Round, name_effects, named_lines
@@ -80,28 +87,64 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
     tr_idx, te_idx = split(len(ds), sc.holdout, sc.seed)
     train, test = ds.subset(tr_idx), ds.subset(te_idx)
     base = parse_effects(cfg.env.robot.effects, len(PLANAR_JOINTS))
+    local = threading.local()
+    # the candidates' threads share the simulation threads out (more would queue behind each other)
+    cores = cfg.env.sim.nthread or os.cpu_count() or 1
+    worker_env = replace(cfg.env, sim=replace(cfg.env.sim, nthread=max(1, cores // sc.workers)))
+
+    def tsim() -> ArmSim:  # a simulator per thread: a mujoco.batch serves one caller at a time
+        if not hasattr(local, "sim"):
+            local.sim = sim if threading.current_thread() is threading.main_thread() else ArmSim(worker_env)
+        return local.sim
+
     problem = Problem(
         candidates=EFFECTS,
-        fit=lambda eff, found, **kw: fit_effect(arm_residuals(train, sim, base, sc), eff, sc, found, **kw),
-        heldout=lambda found: gap(test, sim, base + found, sc)[0],
-        train_rss=lambda found: float((arm_residuals(train, sim, base + found, sc)([], np.zeros((0, 1))) ** 2).sum()),
-        refit=lambda f: refit_frozen(arm_residuals(train, sim, base, sc), f, sc),
+        fit=lambda eff, found, **kw: fit_effect(arm_residuals(train, tsim(), base, sc), eff, sc, found, **kw),
+        heldout=lambda found: gap(test, tsim(), base + found, sc)[0],
+        train_rss=lambda found: float((arm_residuals(train, tsim(), base + found, sc)([], np.zeros((0, 1)))
+                                       ** 2).sum()),
+        refit=lambda f: refit_frozen(arm_residuals(train, tsim(), base, sc), f, sc),
+        workers=sc.workers,
+        cost=lambda eff, found, prior: fit_cost(eff, found, prior, sc),
     )
-    rounds, found, found_ci = name_effects(problem, sc, len(PLANAR_JOINTS), progress)
-    gb, ga = rounds[0].gap_before, rounds[-1].gap_after
+
+    def finish(found: EffectList, fsim: ArmSim, progress: bool, stop: threading.Event | None = None) -> tuple:
+        """What follows the rounds on the model ``base + found``: the simulated logs, the sparse
+        regression of what is left and, when it finds structure, the learned actuator model."""
+        _, qa_all, qda_all = gap(ds, fsim, base + found, sc)
+        sparse = propose(ds, qda_all, tr_idx, te_idx, cfg.env.robot.qd_limit)
+        net, g_net, info = None, None, {"trained": False}
+        if not sc.learned.enabled:
+            info["why"] = "sysid.learned.enabled is false"
+        elif not any(j["counts"] for j in sparse["joints"].values()):
+            info["why"] = "the sparse regression finds nothing left to explain on held-out logs"
+        else:  # structure is left that no effect expressed: the fix of last resort
+            net, g_net, info = learn_actuator(train, test, fsim, base + found, sc, progress, stop)
+            if net is not None:
+                _, qa_all, qda_all = gap(ds, fsim, base + found + [(net, np.zeros(0))], sc)
+        return qa_all, qda_all, sparse, net, g_net, info
+
+    # The last round can only add one effect, after which no round follows: what follows the rounds
+    # starts beside it, in a thread with its own simulator, on the model as it stands (the learned
+    # actuator's training is one core's work; the round's rollouts leave cores idle in between),
+    # and is redone if that round names an effect.
+    ahead: list = []
+    stop = threading.Event()
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        def before_last(found: EffectList) -> None:
+            ahead[:] = [found, pool.submit(finish, found, ArmSim(cfg.env), False, stop)]
+
+        try:
+            rounds, found, found_ci = name_effects(problem, sc, len(PLANAR_JOINTS), progress, before_last)
+        finally:
+            if not ahead or ahead[0] is not found:
+                stop.set()  # what ran ahead is no longer wanted (or the rounds failed)
+        if ahead and ahead[0] is found:
+            qa_all, qda_all, sparse, net, g_net, info = ahead[1].result()
+        else:
+            qa_all, qda_all, sparse, net, g_net, info = finish(found, sim, progress)
+    gb, ga = rounds[0].gap_before, (g_net if net is not None else rounds[-1].gap_after)
     _, qb_all, qdb_all = gap(ds, sim, base, sc)
-    _, qa_all, qda_all = gap(ds, sim, base + found, sc)
-    sparse = propose(ds, qda_all, tr_idx, te_idx, cfg.env.robot.qd_limit)
-    net, info = None, {"trained": False}
-    if not sc.learned.enabled:
-        info["why"] = "sysid.learned.enabled is false"
-    elif not any(j["counts"] for j in sparse["joints"].values()):
-        info["why"] = "the sparse regression finds nothing left to explain on held-out logs"
-    else:  # structure is left that no effect expressed: the fix of last resort
-        net, g_net, info = learn_actuator(train, test, sim, base + found, sc, progress)
-        if net is not None:
-            ga = g_net
-            _, qa_all, qda_all = gap(ds, sim, base + found + [(net, np.zeros(0))], sc)
     return Diagnosis(rounds, base, found, found_ci, [ds.logs[i].name for i in tr_idx],
                      [ds.logs[i].name for i in te_idx], where(ds, qb_all, qdb_all, sc),
                      where(ds, qa_all, qda_all, sc), gb, ga,

@@ -114,6 +114,15 @@ def scan_points(effect: Effect, n_joints: int, count: int, prior: np.ndarray | N
     return np.stack(cols, axis=1)
 
 
+def fit_cost(effect: Effect, found: EffectList, prior: np.ndarray | None, cfg: SysidConfig) -> float:
+    """A rough count of the parameter sets ``fit_effect`` simulates for ``effect`` on top of
+    ``found`` (its scan, and ten Levenberg-Marquardt iterations of a Jacobian and three trials):
+    what to start first when fits run side by side."""
+    grid = SCAN_COMBINATIONS if len(effect.params) > 1 and prior is None else 1
+    k = effect.size(3) + sum(e.size(3) for e, _ in found)
+    return cfg.scan_points + 1 + grid + 10 * (k + 3)
+
+
 def _spread(p: Param, a: float) -> float:
     if p.lower > 0 and p.upper / p.lower > 20:  # wide positive ranges: log spacing
         return float(np.exp(np.log(p.lower) + a * (np.log(p.upper) - np.log(p.lower))))

@@ -15,6 +15,8 @@ deficit measured there, and Adam fits the network end to end.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -45,12 +47,18 @@ def _at(ds: Dataset, y: np.ndarray, t: np.ndarray) -> np.ndarray:
     return out
 
 
+class Cancelled(Exception):
+    """The training was stopped by its ``stop`` event (its result is no longer wanted)."""
+
+
 def train_actuator(ds: Dataset, model: EffectList, q_sim: np.ndarray, qd_sim: np.ndarray, cfg: LearnedConfig,
-                   pos_scale: float, vel_scale: float, progress: bool = True) -> LearnedActuator:
+                   pos_scale: float, vel_scale: float, progress: bool = True,
+                   stop: threading.Event | None = None) -> LearnedActuator:
     """Fit a learned actuator on the logs ``ds``, where ``q_sim``, ``qd_sim`` [L, n, 3] are the
     samples of ``model`` simulated on them (the network is the last filter after ``model``'s
     command effects). Training unrolls the network over overlapping windows of ``cfg.window``
-    seconds, each started from the deficit measured there, all windows in one batch."""
+    seconds, each started from the deficit measured there, all windows in one batch. Raises
+    ``Cancelled`` when ``stop`` is set."""
     q_ref, qd_ref = filtered_reference(ds.q_ref, ds.qd_ref, model, ds.dt)
     every = max(1, int(round(cfg.period / ds.dt)))
     h = every * ds.dt
@@ -113,6 +121,8 @@ def train_actuator(ds: Dataset, model: EffectList, q_sim: np.ndarray, qd_sim: np
     torch.set_num_threads(1)  # tiny matrices: one thread is fastest, and leaves the cores to others
     try:
         for _ in tqdm(range(cfg.iterations), desc="learned actuator", disable=not progress, leave=False):
+            if stop is not None and stop.is_set():
+                raise Cancelled
             opt.zero_grad()
             loss = loss_fn()
             loss.backward()
@@ -126,12 +136,13 @@ def train_actuator(ds: Dataset, model: EffectList, q_sim: np.ndarray, qd_sim: np
 
 
 def learn_actuator(train: Dataset, test: Dataset, sim: ArmSim, model: EffectList, sc: SysidConfig,
-                   progress: bool = True) -> tuple[LearnedActuator | None, Gap, dict]:
+                   progress: bool = True, stop: threading.Event | None = None,
+                   ) -> tuple[LearnedActuator | None, Gap, dict]:
     """Train a learned actuator on ``train`` on top of ``model`` and score it on ``test``; the
     network when it shrinks the held-out gap by ``sc.min_improvement`` (else None), the held-out
-    gap with it, and its report entry."""
+    gap with it, and its report entry. ``stop``: see ``train_actuator``."""
     _, q_tr, qd_tr = gap(train, sim, model, sc)
-    net = train_actuator(train, model, q_tr, qd_tr, sc.learned, sc.pos_scale, sc.vel_scale, progress)
+    net = train_actuator(train, model, q_tr, qd_tr, sc.learned, sc.pos_scale, sc.vel_scale, progress, stop)
     g0 = gap(test, sim, model, sc)[0]
     g1 = gap(test, sim, model + [(net, np.zeros(0))], sc)[0]
     rel = 1.0 - g1.combined / g0.combined if g0.combined > 0 else 0.0

@@ -13,6 +13,7 @@ nothing is significant or after ``max_rounds``.
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -46,6 +47,10 @@ class Problem:
     heldout: Callable[[EffectList], Any]  # GapLike of (fixed model +) found effects on held-out data
     train_rss: Callable[[EffectList], float]  # training residual sum of squares
     refit: Callable[[Fit], dict | None] | None = None  # refit with the unidentified parameters frozen
+    workers: int = 1  # candidates of a round fitted side by side in this many threads (the callables
+    # must then be safe to call from several threads at once)
+    cost: Callable[[Effect, EffectList, np.ndarray | None], float] | None = None  # cost(candidate, found,
+    # prior): a rough cost of its fit; with workers, the dearest start first (no thread is left alone at the end)
 
 
 @dataclass
@@ -58,65 +63,85 @@ class Round:
     gap_after: Any
 
 
-def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3,
-                 progress: bool = True) -> tuple[list[Round], EffectList, list[np.ndarray]]:
-    """Run the rounds; returns them, the named effects (final parameters) and their intervals."""
+def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3, progress: bool = True,
+                 before_last: Callable[[EffectList], None] | None = None,
+                 ) -> tuple[list[Round], EffectList, list[np.ndarray]]:
+    """Run the rounds; returns them, the named effects (final parameters) and their intervals.
+    ``before_last(found)`` is called as the last round the config allows starts, with the effects
+    named so far (the list returned if that round names nothing): what follows the rounds can
+    start beside it."""
     found: EffectList = []
     found_ci: list[np.ndarray] = []
     rounds: list[Round] = []
     prior: dict[str, np.ndarray] = {}  # each candidate's parameters as the round before fitted them
     bar = tqdm(total=cfg.max_rounds * len(problem.candidates), desc="naming", disable=not progress, leave=False)
-    for _ in range(cfg.max_rounds):
-        g0 = problem.heldout(found)
-        r0 = problem.train_rss(found)
-        names_in = {e.name for e, _ in found}
-        scored = []
-        for name, cls in problem.candidates.items():
-            bar.update(1)
-            if name in names_in:
-                continue
-            # with effects found, a candidate is first fitted with them held; only one whose screen
-            # reaches screen x the threshold is refitted jointly with them (from the same scan point)
-            f = problem.fit(cls(), found, joint=not found, prior=prior.get(name))
+
+    def score(name: str, cls: type[Effect], g0: Any, r0: float) -> tuple[float, Fit, dict]:
+        # with effects found, a candidate is first fitted with them held; only one whose screen
+        # reaches screen x the threshold is refitted jointly with them (from the same scan point)
+        f = problem.fit(cls(), found, joint=not found, prior=prior.get(name))
+        g1 = problem.heldout(f.found + [(f.effect, f.params)])
+        screened = _relative(g0, g1) if found else None
+        if found and screened >= cfg.screen * cfg.min_improvement:
+            f = problem.fit(cls(), found, screen=f)
             g1 = problem.heldout(f.found + [(f.effect, f.params)])
-            screened = _relative(g0, g1) if found else None
-            if found and screened >= cfg.screen * cfg.min_improvement:
-                f = problem.fit(cls(), found, screen=f)
-                g1 = problem.heldout(f.found + [(f.effect, f.params)])
-            d_bic = f.bic - bic(r0, f.m, 0)
-            # of the held-out items the candidate changes at all (an effect that acts only in fast
-            # motion, e.g. a torque limit, leaves slower logs exactly as they were), the share it improves
-            changed = np.abs(g1.per_log - g0.per_log) > UNCHANGED * np.abs(g0.per_log)
-            improved = float(np.mean(g1.per_log[changed] < g0.per_log[changed])) if changed.any() else 0.0
-            rel = _relative(g0, g1)
-            significant = rel >= cfg.min_improvement and improved > 0.5 and d_bic <= -cfg.bic_threshold
-            scored.append((g1.combined, f, {
-                "effect": name, "params": f.effect.to_dict(f.params, n_joints),
-                "ci95": f.effect.to_dict(f.ci, n_joints), "heldout_gap": g1.as_dict(),
-                "heldout_improvement": rel, "threshold": cfg.min_improvement,
-                "heldout_improved_fraction": improved, "delta_bic": float(d_bic),
-                "significant": bool(significant), "refitted_jointly": f.joint,
-                "screen_improvement": screened,
-                "near_miss": bool(not significant and rel >= NEAR_MISS * cfg.min_improvement),
-                "quality": f.quality,
-            }))
-        scored.sort(key=lambda s: s[0])
-        prior = {f.effect.name: f.params for _, f, _ in scored}
-        sig = [(g, f) for g, f, r in scored if r["significant"]]
-        # a flexible candidate that contains a simpler one fits the held-out logs a hair better:
-        # among those within occam_margin of the best, the lowest BIC is named
-        near = [f for g, f in sig if g <= sig[0][0] * (1 + cfg.occam_margin)] if sig else []
-        winner = min(near, key=lambda f: f.bic) if near else None
-        if problem.refit is not None:  # the best candidate, and the one named, with what is unidentified frozen
-            for _, f, r in scored:
-                if f is scored[0][1] or f is winner:
-                    r["refit_frozen"] = problem.refit(f)
-        if winner is not None:
-            found = winner.found + [(winner.effect, winner.params)]
-            found_ci = winner.found_ci + [winner.ci]
-        rounds.append(Round([r for _, _, r in scored], winner, g0, problem.heldout(found)))
-        if winner is None:
-            break
+        d_bic = f.bic - bic(r0, f.m, 0)
+        # of the held-out items the candidate changes at all (an effect that acts only in fast
+        # motion, e.g. a torque limit, leaves slower logs exactly as they were), the share it improves
+        changed = np.abs(g1.per_log - g0.per_log) > UNCHANGED * np.abs(g0.per_log)
+        improved = float(np.mean(g1.per_log[changed] < g0.per_log[changed])) if changed.any() else 0.0
+        rel = _relative(g0, g1)
+        significant = rel >= cfg.min_improvement and improved > 0.5 and d_bic <= -cfg.bic_threshold
+        bar.update(1)
+        return g1.combined, f, {
+            "effect": name, "params": f.effect.to_dict(f.params, n_joints),
+            "ci95": f.effect.to_dict(f.ci, n_joints), "heldout_gap": g1.as_dict(),
+            "heldout_improvement": rel, "threshold": cfg.min_improvement,
+            "heldout_improved_fraction": improved, "delta_bic": float(d_bic),
+            "significant": bool(significant), "refitted_jointly": f.joint,
+            "screen_improvement": screened,
+            "near_miss": bool(not significant and rel >= NEAR_MISS * cfg.min_improvement),
+            "quality": f.quality,
+        }
+
+    pool = ThreadPoolExecutor(problem.workers) if problem.workers > 1 else None
+    try:
+        for k in range(cfg.max_rounds):
+            if before_last is not None and k == cfg.max_rounds - 1:
+                before_last(found)
+            g0 = problem.heldout(found)
+            r0 = problem.train_rss(found)
+            names_in = {e.name for e, _ in found}
+            todo = [(name, cls) for name, cls in problem.candidates.items() if name not in names_in]
+            bar.update(len(problem.candidates) - len(todo))
+            if pool is None:
+                scored = [score(name, cls, g0, r0) for name, cls in todo]
+            else:
+                order = list(range(len(todo)))
+                if problem.cost is not None:
+                    order.sort(key=lambda i: -problem.cost(todo[i][1](), found, prior.get(todo[i][0])))
+                jobs = {i: pool.submit(score, *todo[i], g0, r0) for i in order}
+                scored = [jobs[i].result() for i in range(len(todo))]  # in the candidates' order
+            scored.sort(key=lambda s: s[0])
+            prior = {f.effect.name: f.params for _, f, _ in scored}
+            sig = [(g, f) for g, f, r in scored if r["significant"]]
+            # a flexible candidate that contains a simpler one fits the held-out logs a hair better:
+            # among those within occam_margin of the best, the lowest BIC is named
+            near = [f for g, f in sig if g <= sig[0][0] * (1 + cfg.occam_margin)] if sig else []
+            winner = min(near, key=lambda f: f.bic) if near else None
+            if problem.refit is not None:  # the best candidate, and the one named, with what is unidentified frozen
+                for _, f, r in scored:
+                    if f is scored[0][1] or f is winner:
+                        r["refit_frozen"] = problem.refit(f)
+            if winner is not None:
+                found = winner.found + [(winner.effect, winner.params)]
+                found_ci = winner.found_ci + [winner.ci]
+            rounds.append(Round([r for _, _, r in scored], winner, g0, problem.heldout(found)))
+            if winner is None:
+                break
+    finally:
+        if pool is not None:
+            pool.shutdown()
     bar.close()
     return rounds, found, found_ci
 
