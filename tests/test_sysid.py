@@ -582,3 +582,38 @@ def test_rounds_fitted_in_threads_rank_as_one_after_the_other() -> None:
     assert [r.ranking for r in side_by_side[0]] == [r.ranking for r in one_by_one[0]]
     named = [e.name for e, _ in one_by_one[1]]
     assert [e.name for e, _ in side_by_side[1]] == named and len(named) == 3
+
+
+def test_learned_actuator_gradient_matches_autograd() -> None:
+    from np_throw.envs.actuator_net import INPUT_CLIP, N_INPUTS
+    from np_throw.sysid.learned import Windows, unroll_loss
+
+    rng = np.random.default_rng(3)
+    b, w, j = 4, 7, 3
+    arrays = [rng.normal(0, 1, (b, w + 1, j)) for _ in range(5)]
+    arrays[1] *= 8.0  # some accelerations far outside the input clip
+    arrays[3] *= 8.0  # and deficits: the clip then cuts the unroll's feedback
+    inside = (rng.uniform(size=(b, w + 1, 1)) > 0.2).astype(float)
+    scale, out_h = rng.uniform(0.5, 2.0, (j, 5)), rng.uniform(0.01, 0.1, j)
+    win = Windows(*arrays, inside, scale, out_h, 0.01, 1e-3, 1e-2)
+    sizes = [N_INPUTS, 6, 5, 1]
+    layers = [(rng.normal(0, 0.7, (sizes[k + 1], sizes[k])), rng.normal(0, 0.3, sizes[k + 1])) for k in range(3)]
+    loss, grads = unroll_loss(layers, win)
+
+    tl = [(torch.tensor(wt, requires_grad=True), torch.tensor(bias, requires_grad=True)) for wt, bias in layers]
+    qd, qdd, lead, tq, tqd, m = (torch.tensor(a) for a in (*arrays, inside))
+    dq, dqd, err = tq[:, 0], tqd[:, 0], 0.0
+    for n in range(w):
+        x = torch.stack([qd[:, n], qdd[:, n], dq, dqd, lead[:, n]], dim=2) / torch.tensor(scale)
+        y = torch.cat([torch.clamp(x, -INPUT_CLIP, INPUT_CLIP), torch.eye(j).double().expand(b, j, j)], -1)
+        for wt, bias in tl[:-1]:
+            y = torch.tanh(y @ wt.T + bias)
+        a_h = (y @ tl[-1][0].T + tl[-1][1])[..., 0] * torch.tensor(out_h)
+        dq, dqd = dq + (dqd + 0.5 * a_h) * win.h, dqd + a_h
+        err = err + (m[:, n + 1] * (((dq - tq[:, n + 1]) / 1e-3) ** 2 + ((dqd - tqd[:, n + 1]) / 1e-2) ** 2)).sum()
+    ref = err / (float(m[:, 1:].sum()) * j * 2)
+    ref.backward()
+    assert loss == pytest.approx(float(ref.detach()), rel=1e-12)
+    for (gw, gb), (tw, tb) in zip(grads, tl, strict=True):
+        np.testing.assert_allclose(gw, tw.grad.numpy(), rtol=1e-9, atol=1e-12 * np.abs(tw.grad.numpy()).max())
+        np.testing.assert_allclose(gb, tb.grad.numpy(), rtol=1e-9, atol=1e-12 * np.abs(tb.grad.numpy()).max())

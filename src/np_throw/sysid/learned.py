@@ -16,12 +16,13 @@ deficit measured there, and Adam fits the network end to end.
 from __future__ import annotations
 
 import threading
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from np_throw.envs.actuator_net import INPUT_CLIP, N_INPUTS, N_JOINTS, LearnedActuator
+from np_throw.envs.actuator_net import FEATURES, INPUT_CLIP, N_INPUTS, LearnedActuator
 from np_throw.sysid.arm import ArmSim, EffectList, filtered_reference
 from np_throw.sysid.config import LearnedConfig, SysidConfig
 from np_throw.sysid.dataset import Dataset
@@ -45,6 +46,85 @@ def _at(ds: Dataset, y: np.ndarray, t: np.ndarray) -> np.ndarray:
         for j in range(3):
             out[i, :, j] = np.interp(t, ds.t[i, m], y[i, m, j])
     return out
+
+
+@dataclass
+class Windows:
+    """The training windows of the learned actuator, [B, w + 1, 3] each (period 0 is the
+    window's start): the command velocity and acceleration, the leading joint's acceleration,
+    the measured deficit and which periods lie within their log ([B, w + 1, 1])."""
+
+    qd: np.ndarray
+    qdd: np.ndarray
+    lead: np.ndarray
+    dq: np.ndarray
+    dqd: np.ndarray
+    inside: np.ndarray
+    scale: np.ndarray  # [3, 5] input scales, joint x actuator_net.FEATURES
+    out_h: np.ndarray  # [3] output scale times the period
+    h: float  # s, the network's period
+    pos_scale: float
+    vel_scale: float
+
+
+def unroll_loss(layers: list[tuple[np.ndarray, np.ndarray]],
+                win: Windows) -> tuple[float, list[tuple[np.ndarray, np.ndarray]]]:
+    """The training loss of the network ``layers`` ((weight [out, in], bias [out]), tanh between)
+    unrolled over the windows from their measured start, and its gradient per layer.
+
+    The deficit is integrated as the filter does (output held over a period, constant
+    acceleration); the loss is the weighted squared error of the deficit against the measured
+    one at every period after the start. The gradient is back-propagated through the unroll by
+    hand (tests/test_sysid.py checks it against torch.autograd): through torch.autograd, a
+    100-period unroll of a network this small is a few thousand tiny nodes per step, and the
+    step took twice as long."""
+    b, w1, j = win.dq.shape
+    w, rows = w1 - 1, b * j  # the network sees one row per window and joint
+    eye = np.tile(np.eye(j), (b, 1))
+    dq, dqd = win.dq[:, 0], win.dqd[:, 0]
+    outs, keeps = [], []  # per period: every layer's input (and the last output); the inputs not clipped
+    qs, qds = np.empty((b, w, j)), np.empty((b, w, j))
+    for n in range(w):
+        u = np.stack([win.qd[:, n], win.qdd[:, n], dq, dqd, win.lead[:, n]], axis=2) / win.scale  # FEATURES
+        keeps.append(np.abs(u) <= INPUT_CLIP)
+        y = np.concatenate([np.clip(u, -INPUT_CLIP, INPUT_CLIP).reshape(rows, -1), eye], axis=1)
+        ys = [y]
+        for wt, bias in layers[:-1]:
+            y = _tanh(y @ wt.T + bias)
+            ys.append(y)
+        a_h = (y @ layers[-1][0].T + layers[-1][1]).reshape(b, j) * win.out_h  # the acceleration times h
+        dq = dq + (dqd + 0.5 * a_h) * win.h
+        dqd = dqd + a_h
+        qs[:, n], qds[:, n] = dq, dqd
+        outs.append(ys)
+    m = win.inside[:, 1:]
+    n_valid = float(m.sum()) * j * 2
+    eq, eqd = (qs - win.dq[:, 1:]) / win.pos_scale, (qds - win.dqd[:, 1:]) / win.vel_scale
+    loss = float(((eq**2 + eqd**2) * m).sum() / n_valid)
+    gq_all, gqd_all = 2 * eq * m / (win.pos_scale * n_valid), 2 * eqd * m / (win.vel_scale * n_valid)
+    grads = [(np.zeros_like(wt), np.zeros_like(bias)) for wt, bias in layers]
+    g_q, g_qd = np.zeros((b, j)), np.zeros((b, j))  # d loss / d (dq, dqd) after the period
+    for n in reversed(range(w)):
+        g_q, g_qd = g_q + gq_all[:, n], g_qd + gqd_all[:, n]
+        g = ((0.5 * win.h * g_q + g_qd) * win.out_h).reshape(rows, 1)  # d loss / d network output
+        ys = outs[n]
+        for k in reversed(range(len(layers))):
+            if k < len(layers) - 1:
+                g = g * (1.0 - ys[k + 1] ** 2)  # through the tanh
+            gw, gb = grads[k]
+            gw += g.T @ ys[k]
+            gb += g.sum(axis=0)
+            g = g @ layers[k][0]
+        gu = g[:, :len(FEATURES)].reshape(b, j, -1) * keeps[n] / win.scale
+        g_q, g_qd = g_q + gu[..., 2], win.h * g_q + g_qd + gu[..., 3]
+    return loss, grads
+
+
+def _tanh(x: np.ndarray) -> np.ndarray:
+    """tanh through exp (numpy's tanh is scalar libm code, 2x slower than its vectorized exp
+    here; the two agree to 4e-16)."""
+    with np.errstate(over="ignore"):  # exp overflows to inf where tanh is 1 to double precision
+        return 1.0 - 2.0 / (np.exp(2.0 * x) + 1.0)
 
 
 class Cancelled(Exception):
@@ -78,14 +158,11 @@ def train_actuator(ds: Dataset, model: EffectList, q_sim: np.ndarray, qd_sim: np
     st = np.tile(starts, len(ds))
     win = st[:, None] + np.arange(w + 1)[None]  # [B, w + 1] periods of each window
 
-    def pick(a: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(a[lo[:, None], win])
+    def pick(a: np.ndarray) -> np.ndarray:
+        return a[lo[:, None], win]
 
-    qd_t, qdd_t, lead_t, tq_t, tqd_t = pick(qd_b), pick(qdd_b), pick(lead), pick(tq), pick(tqd)
-    m_t = pick(inside)[..., None]
-    scale, out_h = torch.as_tensor(in_scale.T.copy()), torch.as_tensor(out_scale * h)  # [3, 5], [3]
-    eye = torch.eye(N_JOINTS, dtype=torch.float64).expand(len(lo), -1, -1)
-    n_valid = float(m_t[:, 1:].sum()) * 3 * 2
+    windows = Windows(pick(qd_b), pick(qdd_b), pick(lead), pick(tq), pick(tqd), pick(inside)[..., None],
+                      in_scale.T.copy(), out_scale * h, h, pos_scale, vel_scale)
 
     torch.manual_seed(cfg.seed)
     sizes = [N_INPUTS, *[int(x) for x in cfg.hidden], 1]
@@ -95,42 +172,16 @@ def train_actuator(ds: Dataset, model: EffectList, q_sim: np.ndarray, qd_sim: np
     params = [p for m in linears for p in m.parameters()]
     opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, cfg.iterations)
-
-    def net(y: torch.Tensor) -> torch.Tensor:  # tanh layers, called as functions (no module overhead)
-        for m in linears[:-1]:
-            y = torch.tanh(torch.nn.functional.linear(y, m.weight, m.bias))
-        return torch.nn.functional.linear(y, linears[-1].weight, linears[-1].bias)
-
-    def loss_fn() -> torch.Tensor:
-        dq, dqd = tq_t[:, 0], tqd_t[:, 0]
-        dqs, dqds = [], []
-        for n in range(w):
-            x = torch.stack([qd_t[:, n], qdd_t[:, n], dq, dqd, lead_t[:, n]], dim=2)  # actuator_net.features
-            z = torch.clamp(x / scale, -INPUT_CLIP, INPUT_CLIP)  # [B, joint, feature]
-            a_h = net(torch.cat([z, eye], -1))[..., 0] * out_h  # the acceleration times h
-            dq = dq + (dqd + 0.5 * a_h) * h
-            dqd = dqd + a_h
-            dqs.append(dq)
-            dqds.append(dqd)
-        # the error of the whole unroll at once (a few large autograd nodes, not a dozen per period)
-        e = (((torch.stack(dqs, 1) - tq_t[:, 1:]) / pos_scale) ** 2
-             + ((torch.stack(dqds, 1) - tqd_t[:, 1:]) / vel_scale) ** 2)
-        return (e * m_t[:, 1:]).sum() / n_valid
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # tiny matrices: one thread is fastest, and leaves the cores to others
-    try:
-        for _ in tqdm(range(cfg.iterations), desc="learned actuator", disable=not progress, leave=False):
-            if stop is not None and stop.is_set():
-                raise Cancelled
-            opt.zero_grad()
-            loss = loss_fn()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(params, 1.0)
-            opt.step()
-            sched.step()
-    finally:
-        torch.set_num_threads(threads)
+    layers = [(m.weight.detach().numpy(), m.bias.detach().numpy()) for m in linears]  # views of the parameters
+    for _ in tqdm(range(cfg.iterations), desc="learned actuator", disable=not progress, leave=False):
+        if stop is not None and stop.is_set():
+            raise Cancelled
+        _, grads = unroll_loss(layers, windows)
+        for p, g in zip(params, (g for pair in grads for g in pair), strict=True):
+            p.grad = torch.from_numpy(g)
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        opt.step()
+        sched.step()
     weights = [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy()) for m in linears]
     return LearnedActuator(weights, in_scale, out_scale, h)
 
