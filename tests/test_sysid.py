@@ -131,6 +131,19 @@ def test_diagnose_names_hidden_effect(setup, name: str) -> None:
     assert rep["where"]["joints"] and rep["where"]["windows"]
 
 
+def test_what_ran_beside_the_last_round_is_redone_when_it_names_an_effect(setup) -> None:
+    # one round: the sparse regression and the learned actuator start on the nominal model beside
+    # it, and must be redone on the model with the effect it names
+    cfg, sim, streams = setup
+    one = load_sysid_run(None, OVERRIDES + ["sysid.max_rounds=1"])
+    eff = get_effect("delay")()
+    logs = simulate_logs(streams, sim, cfg.sysid.synthetic, [(eff, hidden("delay", 100)[None])])
+    d = diagnose(logs, one, progress=False)
+    assert [e.name for e, _ in d.found] == ["delay"]
+    assert d.gap_after.combined < 0.5 * d.gap_before.combined
+    assert d.where_after["summary"] != d.where_before["summary"]  # the found model's simulation, not the nominal one
+
+
 def test_no_effect_is_named_without_one(setup) -> None:
     cfg, sim, streams = setup
     rep = report(diagnose(simulate_logs(streams, sim, cfg.sysid.synthetic), cfg, progress=False))

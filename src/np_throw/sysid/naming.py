@@ -50,7 +50,7 @@ class Problem:
     workers: int = 1  # candidates of a round fitted side by side in this many threads (the callables
     # must then be safe to call from several threads at once)
     cost: Callable[[Effect, EffectList, np.ndarray | None], float] | None = None  # cost(candidate, found,
-    # prior): a rough cost of its fit; with workers, the dearest start first (no thread is left alone at the end)
+    # prior): a rough cost of its fit; with workers, the first round starts the dearest first
 
 
 @dataclass
@@ -74,6 +74,7 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3, progress
     found_ci: list[np.ndarray] = []
     rounds: list[Round] = []
     prior: dict[str, np.ndarray] = {}  # each candidate's parameters as the round before fitted them
+    gain_before: dict[str, float] = {}  # and its held-out improvement then
     bar = tqdm(total=cfg.max_rounds * len(problem.candidates), desc="naming", disable=not progress, leave=False)
 
     def score(name: str, cls: type[Effect], g0: Any, r0: float) -> tuple[float, Fit, dict]:
@@ -117,13 +118,19 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3, progress
             if pool is None:
                 scored = [score(name, cls, g0, r0) for name, cls in todo]
             else:
+                # the dearest first, so that no thread is left alone at the end: in later rounds those
+                # that explained most in the round before (likeliest to pass the screen and be
+                # refitted jointly), in the first by their estimated cost
                 order = list(range(len(todo)))
-                if problem.cost is not None:
+                if gain_before:
+                    order.sort(key=lambda i: -gain_before.get(todo[i][0], 0.0))
+                elif problem.cost is not None:
                     order.sort(key=lambda i: -problem.cost(todo[i][1](), found, prior.get(todo[i][0])))
                 jobs = {i: pool.submit(score, *todo[i], g0, r0) for i in order}
                 scored = [jobs[i].result() for i in range(len(todo))]  # in the candidates' order
             scored.sort(key=lambda s: s[0])
             prior = {f.effect.name: f.params for _, f, _ in scored}
+            gain_before = {r["effect"]: r["heldout_improvement"] for _, _, r in scored}
             sig = [(g, f) for g, f, r in scored if r["significant"]]
             # a flexible candidate that contains a simpler one fits the held-out logs a hair better:
             # among those within occam_margin of the best, the lowest BIC is named
