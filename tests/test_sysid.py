@@ -19,6 +19,7 @@ from np_throw.sysid.config import SysidRun, load_sysid_run
 from np_throw.sysid.dataset import hermite
 from np_throw.sysid.diagnose import diagnose, report
 from np_throw.sysid.excite import excitation, simulate_logs
+from np_throw.sysid.fitting import gap
 from np_throw.sysid.gains import fit_gains
 from np_throw.sysid.logs import HARDWARE_HEADER, LogError, read_log, write_hardware_log
 from np_throw.train_config import load_config
@@ -141,7 +142,12 @@ def test_what_ran_beside_the_last_round_is_redone_when_it_names_an_effect(setup)
     d = diagnose(logs, one, progress=False)
     assert [e.name for e, _ in d.found] == ["delay"]
     assert d.gap_after.combined < 0.5 * d.gap_before.combined
-    assert d.where_after["summary"] != d.where_before["summary"]  # the found model's simulation, not the nominal one
+    # what the report and plots show is the final model's simulation (with the learned model only if it
+    # was trained on top of the delay), not what ran ahead on the nominal model
+    model = d.base + d.found + ([(d.learned, np.zeros(0))] if d.learned is not None else [])
+    _, q, qd = gap(d.sims["ds"], sim, model, one.sysid)
+    np.testing.assert_allclose(d.sims["after"][0], q, atol=1e-12)
+    np.testing.assert_allclose(d.sims["after"][1], qd, atol=1e-12)
 
 
 def test_no_effect_is_named_without_one(setup) -> None:
