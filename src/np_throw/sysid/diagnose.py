@@ -105,7 +105,7 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
                                        ** 2).sum()),
         refit=lambda f: refit_frozen(arm_residuals(train, tsim(), base, sc), f, sc),
         workers=sc.workers,
-        cost=lambda eff, found, prior: fit_cost(eff, found, prior, sc),
+        cost=lambda eff: fit_cost(eff, sc),
     )
 
     def finish(found: EffectList, fsim: ArmSim, progress: bool, stop: threading.Event | None = None) -> tuple:

@@ -114,13 +114,12 @@ def scan_points(effect: Effect, n_joints: int, count: int, prior: np.ndarray | N
     return np.stack(cols, axis=1)
 
 
-def fit_cost(effect: Effect, found: EffectList, prior: np.ndarray | None, cfg: SysidConfig) -> float:
-    """A rough count of the parameter sets ``fit_effect`` simulates for ``effect`` on top of
-    ``found`` (its scan, and ten Levenberg-Marquardt iterations of a Jacobian and three trials):
-    what to start first when fits run side by side."""
-    grid = SCAN_COMBINATIONS if len(effect.params) > 1 and prior is None else 1
-    k = effect.size(3) + sum(e.size(3) for e, _ in found)
-    return cfg.scan_points + 1 + grid + 10 * (k + 3)
+def fit_cost(effect: Effect, cfg: SysidConfig) -> float:
+    """A rough count of the parameter sets ``fit_effect`` simulates for ``effect`` alone (its scan,
+    and ten Levenberg-Marquardt iterations of a Jacobian and three trials): what to start first
+    when first-round fits run side by side."""
+    grid = SCAN_COMBINATIONS if len(effect.params) > 1 else 1
+    return cfg.scan_points + 1 + grid + 10 * (effect.size(3) + 3)
 
 
 def _spread(p: Param, a: float) -> float:

@@ -49,8 +49,8 @@ class Problem:
     refit: Callable[[Fit], dict | None] | None = None  # refit with the unidentified parameters frozen
     workers: int = 1  # candidates of a round fitted side by side in this many threads (the callables
     # must then be safe to call from several threads at once)
-    cost: Callable[[Effect, EffectList, np.ndarray | None], float] | None = None  # cost(candidate, found,
-    # prior): a rough cost of its fit; with workers, the first round starts the dearest first
+    cost: Callable[[Effect], float] | None = None  # a rough cost of a candidate's first-round fit; with
+    # workers, the first round starts the dearest first
 
 
 @dataclass
@@ -125,7 +125,7 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3, progress
                 if gain_before:
                     order.sort(key=lambda i: -gain_before.get(todo[i][0], 0.0))
                 elif problem.cost is not None:
-                    order.sort(key=lambda i: -problem.cost(todo[i][1](), found, prior.get(todo[i][0])))
+                    order.sort(key=lambda i: -problem.cost(todo[i][1]()))
                 jobs = {i: pool.submit(score, *todo[i], g0, r0) for i in order}
                 scored = [jobs[i].result() for i in range(len(todo))]  # in the candidates' order
             scored.sort(key=lambda s: s[0])
