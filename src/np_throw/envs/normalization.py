@@ -14,6 +14,13 @@ average with non-negative weights, so only rounding is undone), which makes ``de
 usable: the running mean and variance of everything seen so far, as in SB3's VecNormalize
 or rsl_rl's empirical normalization. A decay below 1 behaves as VecNormV2.
 
+The spec of every key it normalizes is an ``Unbounded`` continuous spec of the same shape and
+dtype: what comes out is a standardized float, whatever the base env's spec was. VecNormV2
+converts only ``Bounded`` specs, so a 0/1 flag (``("critic", "thrown")``, a ``Binary``) kept its
+spec and failed ``check_env_specs`` as soon as an object left the tray. The flag stays
+normalized: a standardized 0/1 input is as good to the critic as the raw one, and the shipped
+checkpoints' statistics include it.
+
 At a partial reset VecNormV2 would update its statistics with every row of the reset
 tensordict, counting the envs that did not reset (whose observations the step before already
 counted) a second time; RunningNorm counts only the rows that reset.
@@ -24,7 +31,9 @@ from __future__ import annotations
 import warnings
 from collections import OrderedDict
 
+import torch
 from tensordict import TensorDictBase
+from torchrl.data import Composite, TensorSpec, Unbounded
 from torchrl.envs.transforms import VecNormV2
 
 
@@ -45,6 +54,18 @@ class RunningNorm(VecNormV2):
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Support of .* for containers with non-empty batch-size")
             super().set_container(container)
+
+    def _maybe_convert_bounded(self, in_spec: TensorSpec) -> TensorSpec:
+        """The spec of a normalized entry: Unbounded continuous, of ``in_spec``'s shape and
+        (floating) dtype, for any kind of leaf spec (VecNormV2 converts only ``Bounded``)."""
+        if isinstance(in_spec, Composite):
+            return Composite({k: self._maybe_convert_bounded(v) for k, v in in_spec.items()},
+                             shape=in_spec.shape, device=in_spec.device)
+        spec = super()._maybe_convert_bounded(in_spec)
+        if isinstance(spec, Unbounded) and spec.dtype.is_floating_point:
+            return spec
+        dtype = spec.dtype if spec.dtype.is_floating_point else torch.get_default_dtype()
+        return Unbounded(shape=spec.shape, device=spec.device, dtype=dtype)
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         mask = None if tensordict is None else tensordict.get("_reset", None)
