@@ -13,6 +13,7 @@ from np_throw.checkpoint import CheckpointError
 from np_throw.config import ConfigError
 
 EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130  # the shell's code for a process ended by SIGINT
 EXPECTED_ERRORS = (ConfigError, CheckpointError, FileNotFoundError, ValueError, OSError)
 
 
@@ -23,11 +24,31 @@ def fail(err: BaseException | str) -> NoReturn:
 
 
 def run_main(main: Callable[[], Any]) -> None:
-    """Run a command's ``main()``, turning an expected failure into ``fail``."""
+    """Run a command's ``main()``, turning an expected failure into ``fail`` and Ctrl-C into one
+    line ``interrupted`` and exit status 130 (what was written before it stays)."""
     try:
         main()
     except EXPECTED_ERRORS as err:
         fail(err)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)
+
+
+def bounded_int(low: int = 1, high: int | None = None) -> Callable[[str], int]:
+    """An argparse type: an integer in ``[low, high]`` (a count of configurations, steps, envs);
+    ``high`` keeps a typo such as ``10**18`` from becoming a MemoryError after start-up."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"expected an integer in [{low}, {high if high is not None else 'inf'}], "
+                                             f"got {value}")
+        return value
+    parse.__name__ = "int"
+    return parse
 
 
 def int_list(text: str) -> list[int]:

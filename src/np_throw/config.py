@@ -165,7 +165,11 @@ def parse_override(item: str) -> tuple[list[str], Any]:
     if "=" not in item:
         raise ConfigError(f"override {item!r}: expected key=value")
     key, raw = item.split("=", 1)
-    return key.strip().split("."), yaml.safe_load(raw)
+    try:
+        value = load_yaml(raw)
+    except yaml.YAMLError as err:
+        raise ConfigError(f"override {item!r}: not valid YAML ({' '.join(str(err).split())})") from None
+    return key.strip().split("."), value
 
 
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
@@ -230,15 +234,39 @@ def shipped_configs() -> list[str]:
     return sorted(f.name[:-5] for f in (resources.files("np_throw") / "configs").iterdir() if f.name.endswith(".yaml"))
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml's safe loader, refusing a mapping that gives a key twice (yaml keeps the last one)."""
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            line = key_node.start_mark.line + 1
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} given twice (lines {seen[key]} and {line}): remove one",
+                    key_node.start_mark)
+            seen[key] = line
+        return super().construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _UniqueKeyLoader.construct_mapping)
+
+
+def load_yaml(text: str | Any) -> Any:
+    """``yaml.safe_load`` of a string or stream that refuses a key given twice in one mapping."""
+    return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+
+
 def read_yaml(path: str | Path) -> dict[str, Any]:
     """Load a config file's mapping (see ``config_file``); a clear error when the file is missing
     or malformed, or a top-level section is unknown."""
     p = config_file(path)
     try:
         with p.open() as fh:
-            data = yaml.safe_load(fh)
+            data = load_yaml(fh)
     except (yaml.YAMLError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{p}: not valid YAML ({err})") from None
+        raise ConfigError(f"{p}: not valid YAML ({' '.join(str(err).split())})") from None
     except OSError as err:
         raise ConfigError(f"{p}: cannot be read ({err.strerror})") from None
     if data is None:

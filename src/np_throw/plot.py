@@ -19,6 +19,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from np_throw.cli import run_main  # noqa: E402
+from np_throw.tables import read_csv  # noqa: E402
 
 # The paper's headline (Sec. V: ~99 % after 1000 epochs, 2.62e8 frames, a little over an hour on
 # an RTX 4090 laptop GPU) and the 2-core goal of the training issue (95 % within 2 hours).
@@ -27,11 +28,11 @@ CPU_GOAL = {"success": 95.0, "wall_min": 120.0}
 
 
 def load_progress(run_dir: Path) -> pd.DataFrame:
-    """A run's progress.csv; a clear error if there is none."""
+    """A run's progress.csv; a clear error if there is none, it is empty or has no rows."""
     path = Path(run_dir) / "progress.csv"
     if not path.is_file():
         raise FileNotFoundError(f"no progress.csv in {run_dir}")
-    return pd.read_csv(path)
+    return read_csv(path, "progress")
 
 
 def draw_runs(run_dirs: list[Path], reference: bool = False) -> Figure:

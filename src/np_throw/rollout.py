@@ -181,8 +181,10 @@ def read_configs(path: Path, cfg: EnvConfig | None = None) -> pd.DataFrame:
     config ``cfg``) a row beyond the task's physical limits."""
     path = Path(path)
     df = read_table(path, CONFIG_COLUMNS, "configurations", optional=OBS_COLUMNS)
-    if df.empty:
-        raise ValueError(f"{path}: no configurations (a header and no rows)")
+    some = [c for c in OBS_COLUMNS if c in df.columns]
+    if some and len(some) < len(OBS_COLUMNS):
+        raise ValueError(f"{path}:1: has {some} but not {[c for c in OBS_COLUMNS if c not in some]}: the observed "
+                         "object is given whole or not at all")
     if cfg is not None:
         check_configs(df, cfg, path)
     return df
@@ -199,8 +201,11 @@ def config_limits(cfg: EnvConfig) -> dict[str, tuple[float, float]]:
 
 
 def check_configs(df: pd.DataFrame, cfg: EnvConfig, path: str | Path) -> None:
-    """Raise ValueError naming the first row (file line) and column beyond ``config_limits``."""
-    for col, (lo, hi) in config_limits(cfg).items():
+    """Raise ValueError naming the first row (file line) and column beyond ``config_limits``
+    (the observed object's ``*_obs`` columns, where there are any, within the true ones' limits)."""
+    limits = config_limits(cfg)
+    limits.update({f"{f}_obs": limits[f] for f in OBJECT_FIELDS if f"{f}_obs" in df.columns})
+    for col, (lo, hi) in limits.items():
         v = df[col].to_numpy(dtype=np.float64)
         bad = (v < lo) | (v > hi)
         if bad.any():

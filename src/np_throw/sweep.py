@@ -38,7 +38,8 @@ import pandas as pd
 from tqdm import tqdm
 
 from np_throw.cli import fail, run_main
-from np_throw.config import ConfigError, check, from_dict, read_yaml
+from np_throw.config import ConfigError, check, from_dict, load_yaml, read_yaml
+from np_throw.tables import read_csv
 
 
 @dataclass
@@ -100,9 +101,9 @@ def read_yaml_any(path: str | Path) -> dict[str, Any]:
     if not p.is_file():
         raise FileNotFoundError(f"{p}: no such grid file")
     try:
-        data = yaml.safe_load(p.read_text())
+        data = load_yaml(p.read_text())
     except yaml.YAMLError as err:
-        raise ConfigError(f"{p}: not valid YAML ({err})") from None
+        raise ConfigError(f"{p}: not valid YAML ({' '.join(str(err).split())})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{p}: expected a mapping with cells:, seeds:, ...")
     return data
@@ -153,7 +154,7 @@ def run_job(job: Job, grid: Grid, out: str | Path) -> dict[str, Any]:
               str(e.num_configs), "--seed", str(e.seed), "--out", str(run_dir / "eval"), *e.overrides],
              run_dir / "eval.log", job)
     summary = json.loads(summary_path.read_text())
-    progress = pd.read_csv(run_dir / "progress.csv")
+    progress = read_csv(run_dir / "progress.csv", "progress")
     last = progress.iloc[-1]
     evals = progress["eval_success"].dropna() if "eval_success" in progress else pd.Series(dtype=float)
     in_run = evals.max() if len(evals) else progress["success_rate"].max()  # the deterministic evaluations, if any

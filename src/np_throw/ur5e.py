@@ -23,7 +23,7 @@ from typing import Protocol
 import numpy as np
 import pandas as pd
 
-from np_throw.tables import read_table
+from np_throw.tables import read_csv, read_table
 
 UR_JOINTS = ("base", "shoulder", "elbow", "wrist_1", "wrist_2", "wrist_3")
 N_UR = len(UR_JOINTS)
@@ -131,9 +131,7 @@ def write_robot_log(path: str | Path, time: np.ndarray, q_cmd: np.ndarray, qd_cm
 def read_robot_log(path: str | Path) -> pd.DataFrame:
     """A measured run as written by :func:`write_robot_log`; a clear error for missing columns."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"robot log not found: {path}")
-    df = pd.read_csv(path)
+    df = read_csv(path, "robot log")
     missing = [c for c in ROBOT_LOG_COLUMNS if c not in df.columns]
     if missing:
         raise ValueError(f"{path}: missing columns {missing}")

@@ -39,6 +39,7 @@ from np_throw.sysid.diagnose import split  # noqa: E402
 from np_throw.sysid.fitting import fit_effect, split_columns  # noqa: E402
 from np_throw.sysid.logs import LogError  # noqa: E402
 from np_throw.sysid.naming import Problem, name_effects, named_lines  # noqa: E402
+from np_throw.tables import read_csv  # noqa: E402
 from np_throw.ur5e import UR_PLANAR, read_trajectory, ur_to_planar  # noqa: E402
 
 THROW_COLUMNS = ["trajectory", "width", "height", "mass", "mu_s", "mu_k", "crossing_z", "crossing_x"]
@@ -122,9 +123,10 @@ class Throw:
 def read_throws(path: str | Path, plan: PlanConfig | None = None) -> list[Throw]:
     """THROWS.csv -> throws; errors name the file and line."""
     path = Path(path)
-    if not path.is_file():
-        raise LogError(f"{path}: no such file")
-    df = pd.read_csv(path)
+    try:
+        df = read_csv(path, "throws", rows=False)
+    except (ValueError, FileNotFoundError) as err:
+        raise LogError(str(err)) from None
     missing = [c for c in THROW_COLUMNS if c not in df.columns]
     extra = [c for c in df.columns if c not in THROW_COLUMNS]
     if missing or extra:
