@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 import torch
 import yaml
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import check_env_specs
 
 from np_throw.config import ConfigError, config_file, to_dict
@@ -322,13 +322,15 @@ def test_unknown_config_key() -> None:
 
 
 def test_bad_staged_object_names_field() -> None:
+    """A staged object is refused when it is staged, before the reset draws anything."""
     env = ThrowEnv(num_envs=2)
-    env.stage_reset(object=torch.tensor([0.5, 0.3, 0.1, 0.5, 0.5]))
     with pytest.raises(ValueError, match="object.width"):
-        env.reset()
-    env.stage_reset(object=torch.tensor([-0.5, 0.1, 0.1, 0.5, 0.5]))
+        env.stage_reset(object=torch.tensor([0.5, 0.3, 0.1, 0.5, 0.5]))
     with pytest.raises(ValueError, match="object.mass"):
-        env.reset()
+        env.stage_reset(object=torch.tensor([-0.5, 0.1, 0.1, 0.5, 0.5]))
+    with pytest.raises(ValueError, match="init.object.mu_s"):
+        env.reset(env.reset().set("init", TensorDict({"object": torch.tensor([[0.5, 0.1, 0.1, 9.0, 0.5]] * 2)},
+                                                     batch_size=[2])))
 
 
 def test_bad_actions() -> None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -48,6 +50,49 @@ def test_check_env_passes():
     assert obs.shape == env.observation_space.shape and obs.dtype == np.float32
     assert info["critic"].shape == env.unwrapped.vec.single_critic_space.shape == (sum(CRITIC_KEYS.values()),)
     assert isinstance(info["success"], bool)
+
+
+def test_import_np_throw_registers_the_id_without_loading_torchrl_or_mujoco():
+    """In a fresh interpreter, ``import np_throw`` alone makes ``gym.make`` / ``make_vec`` work
+    with the id; TorchRL and MuJoCo load only when the env is made."""
+    code = (
+        "import sys, np_throw, gymnasium as gym\n"
+        "heavy = [m for m in ('torchrl', 'mujoco', 'torch') if m in sys.modules]\n"
+        "assert not heavy, heavy\n"
+        f"env = gym.make({ENV_ID!r}, task__horizon=5)\n"
+        "assert env.unwrapped.cfg.task.horizon == 5 and env.reset(seed=0)[0].shape == (19,)\n"
+        f"venv = gym.make_vec({ENV_ID!r}, num_envs=3)\n"
+        "assert type(venv).__name__ == 'ThrowVectorEnv' and venv.reset(seed=0)[0].shape == (3, 19)\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
+
+
+@pytest.mark.parametrize(("options", "match"), [
+    ({"q0": [0.1, 0.2]}, r"q0: expected 3 values .* got shape \(2,\)"),
+    ({"target": np.ones((5, 2))}, r"target: expected 2 values .* shape \(4, 2\) for 4 envs, got shape \(5, 2\)"),
+    ({"q0": [50.0, 0.0, 0.0]}, r"q0.q1 = 50 .* outside its physical range"),
+    ({"target": [-1.0, -0.5]}, r"target.r_t = -1 .* outside"),
+    ({"target": [2.0, -0.5]}, r"target.z_t = -0.5 .* outside"),
+    ({"object_obs": [-0.5, 0.1, 0.1, 0.5, 0.5]}, r"object_obs.mass = -0.5"),
+    ({"object": [0.5, 0.5, 0.1, 0.5, 0.5]}, r"object.width = 0.5"),
+    ({"q0": "home"}, r"q0: not an array of numbers"),
+])
+def test_bad_reset_options_name_the_option(options, match):
+    """Reset options of the wrong shape or beyond their physical range are refused before the
+    reset, naming the option and field; the envs keep their episodes."""
+    venv = make_gym_vector_env(num_envs=N, seed=0)
+    obs, _ = venv.reset(seed=0)
+    with pytest.raises(ValueError, match="reset options: " + match):
+        venv.reset(options=options)
+    assert np.array_equal(flat(venv._root, POLICY_KEYS), obs)
+
+
+@pytest.mark.parametrize("num_envs", [2.5, 0, True, "4"])
+def test_num_envs_must_be_a_positive_integer(num_envs):
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
+        make_gym_vector_env(num_envs=num_envs)
 
 
 def test_registered_single_and_vector():

@@ -17,15 +17,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from np_throw.checkpoint import load_module_state, read_checkpoint
 from np_throw.config import ConfigError, apply_overrides, check_sections
 from np_throw.envs import make_env, vecnorm_of
-from np_throw.envs.config import (
-    OBJECT_FIELDS,
-    OBJECT_HEIGHT_MAX,
-    OBJECT_MASS_MAX,
-    TARGET_R,
-    TARGET_Z,
-    EnvConfig,
-    evaluation_config,
-)
+from np_throw.envs.config import OBJECT_FIELDS, EnvConfig, config_limits, evaluation_config
 from np_throw.envs.sampling import sample_configs
 from np_throw.envs.scripted import brake
 from np_throw.envs.throw_env import BOOL_OUTCOMES
@@ -188,16 +180,6 @@ def read_configs(path: Path, cfg: EnvConfig | None = None) -> pd.DataFrame:
     if cfg is not None:
         check_configs(df, cfg, path)
     return df
-
-
-def config_limits(cfg: EnvConfig) -> dict[str, tuple[float, float]]:
-    """The physical range of each configuration column under ``cfg`` (robot joint limits, the
-    target and object bounds of ``np_throw.envs.config``, the tray's width)."""
-    q = cfg.robot.q_limit
-    tray = min(cfg.tray.size[:2])
-    return {"q1": (-q[0], q[0]), "q2": (-q[1], q[1]), "q3": (-q[2], q[2]), "r_t": TARGET_R, "z_t": TARGET_Z,
-            "mass": (1e-6, OBJECT_MASS_MAX), "width": (1e-6, tray), "height": (1e-6, OBJECT_HEIGHT_MAX),
-            "mu_s": (0.01, 2.0), "mu_k": (0.01, 2.0)}
 
 
 def check_configs(df: pd.DataFrame, cfg: EnvConfig, path: str | Path) -> None:

@@ -422,3 +422,16 @@ def evaluation_config(cfg: EnvConfig) -> EnvConfig:
     """The env an evaluation runs: ``cfg`` with every flight simulated to its real outcome
     (``task.end_when_clear`` off; the arm still brakes once the object is clear)."""
     return load_env_config(cfg, ["env.task.end_when_clear=false"]) if cfg.task.end_when_clear else cfg
+
+
+CONFIG_FIELDS = {"q0": ("q1", "q2", "q3"), "target": ("r_t", "z_t"), "object": OBJECT_FIELDS}  # a configuration's parts
+
+
+def config_limits(cfg: EnvConfig) -> dict[str, tuple[float, float]]:
+    """The physical range of each configuration field under ``cfg`` (``CONFIG_FIELDS``'s names:
+    the robot's joint limits, the target and object bounds above, the tray's width)."""
+    q = cfg.robot.q_limit
+    tray = min(cfg.tray.size[:2])
+    return {"q1": (-q[0], q[0]), "q2": (-q[1], q[1]), "q3": (-q[2], q[2]), "r_t": TARGET_R, "z_t": TARGET_Z,
+            "mass": (1e-6, OBJECT_MASS_MAX), "width": (1e-6, tray), "height": (1e-6, OBJECT_HEIGHT_MAX),
+            "mu_s": (0.01, 2.0), "mu_k": (0.01, 2.0)}

@@ -17,7 +17,8 @@ observation normalization: gymnasium users bring their own, e.g. SB3's ``VecNorm
 Configurations come from one generator for the whole batch: ``reset(seed=s)`` reseeds it, and
 ``reset(options={"q0" | "target" | "object" | "object_obs": array})`` fixes the next reset's
 configuration (rows per env, or one row for all), as ``ThrowEnv.stage_reset`` does;
-``options["reset_mask"]`` resets only some envs. Registered as ``np_throw/Throw-v0``.
+``options["reset_mask"]`` resets only some envs. Registered as ``np_throw/Throw-v0`` by
+``import np_throw``.
 """
 
 from __future__ import annotations
@@ -32,10 +33,11 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded
 from torchrl.envs.utils import step_mdp
 
+from np_throw import ENV_ID, register_gym
 from np_throw.envs.config import EnvConfig, load_env_config
 from np_throw.envs.throw_env import BOOL_OUTCOMES, OUTCOME_KEYS, ThrowEnv
 
-ENV_ID = "np_throw/Throw-v0"
+__all__ = ["ENV_ID", "ThrowGymEnv", "ThrowVectorEnv", "make_gym_env", "make_gym_vector_env"]
 STAGE_KEYS = ("q0", "target", "object", "object_obs")
 FINAL_KEYS = ("final_obs", "final_info")
 
@@ -124,7 +126,10 @@ class ThrowVectorEnv(VectorEnv):
                 raise ValueError(f"seed: one int seeds the whole batch's configurations, got {seed!r}")
             self.env.set_seed(int(seed))
         if options:
-            self.base.stage_reset(**{k: torch.as_tensor(np.asarray(v, dtype=np.float64)) for k, v in options.items()})
+            try:
+                self.base.stage_reset(**options)
+            except ValueError as err:
+                raise ValueError(f"reset options: {err}") from None
         if mask is None or self._root is None:
             self._root = self.env.reset()
             self._autoreset[:] = False
@@ -285,11 +290,4 @@ def make_gym_vector_env(cfg: EnvConfig | str | dict | None = None, num_envs: int
                           render_mode=render_mode)
 
 
-def register() -> None:
-    """Register ``np_throw/Throw-v0`` (single and vector entry points) with gymnasium, once."""
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="np_throw.envs.gym_api:make_gym_env",
-                     vector_entry_point="np_throw.envs.gym_api:make_gym_vector_env")
-
-
-register()
+register_gym()  # done by ``import np_throw`` already; kept for a reloaded gymnasium registry

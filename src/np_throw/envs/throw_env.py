@@ -31,7 +31,16 @@ from torchrl.data import Binary, Bounded, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from np_throw.envs import sampling, task
-from np_throw.envs.config import OBJECT_FIELDS, PLANAR_JOINTS, REWARD_TERMS, EnvConfig, RewardConfig, load_env_config
+from np_throw.envs.config import (
+    CONFIG_FIELDS,
+    OBJECT_FIELDS,
+    PLANAR_JOINTS,
+    REWARD_TERMS,
+    EnvConfig,
+    RewardConfig,
+    config_limits,
+    load_env_config,
+)
 from np_throw.envs.physics import BatchSim, SubstepRecord
 from np_throw.envs.target_focus import TargetFocus
 from np_throw.envs.transforms import COMMAND_KEY
@@ -107,8 +116,8 @@ class ThrowEnv(EnvBase):
     def __init__(self, cfg: EnvConfig | str | dict | None = None, num_envs: int = 16, seed: int | None = 0,
                  device: str | torch.device | None = None):
         cfg = load_env_config(cfg)
-        if int(num_envs) < 1:
-            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         device = torch.device(device or cfg.sim.device)
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
         self.cfg = cfg
@@ -175,11 +184,35 @@ class ThrowEnv(EnvBase):
         object_obs [N, 5] (what the policy observes; default: the estimate of ``object``).
         Fields left out are sampled. Used once, by the next ``reset()``."""
         items = {"q0": q0, "target": target, "object": object, "object_obs": object_obs}
-        self._staged = TensorDict(
-            {k: torch.as_tensor(v, dtype=torch.float64).expand(self.num_envs, -1).clone()
-             for k, v in items.items() if v is not None},
-            batch_size=[self.num_envs],
-        )
+        self._staged = TensorDict({k: self._config_rows(k, v) for k, v in items.items() if v is not None},
+                                  batch_size=[self.num_envs])
+
+    def _config_rows(self, key: str, value: object) -> torch.Tensor:
+        """A staged configuration part (``q0``, ``target``, ``object`` or ``object_obs``) as
+        [N, width] float64, or ValueError naming it: one row for all envs or N rows, finite,
+        each field within its physical range (``config_limits``)."""
+        part = key.removeprefix("init.")
+        names = CONFIG_FIELDS["object" if part == "object_obs" else part]
+        width, n = len(names), self.num_envs
+        try:
+            v = torch.as_tensor(np.asarray(value, dtype=np.float64) if not torch.is_tensor(value) else value,
+                                dtype=torch.float64).cpu()
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{key}: not an array of numbers ({err})") from None
+        if v.shape not in ((width,), (1, width), (n, width)):
+            raise ValueError(f"{key}: expected {width} values ({', '.join(names)}) or shape ({n}, {width}) for "
+                             f"{n} envs, got shape {tuple(v.shape)}")
+        v = v.reshape(-1, width).expand(n, width).clone()
+        limits = config_limits(self.cfg)
+        for i, name in enumerate(names):
+            lo, hi = limits[name]
+            col = v[:, i]
+            bad = ~torch.isfinite(col) | (col < lo) | (col > hi)
+            if bad.any():
+                row = int(bad.nonzero()[0])
+                raise ValueError(f"{key}.{name} = {float(col[row]):g} (row {row}) is outside its physical range "
+                                 f"[{lo:g}, {hi:g}]")
+        return v
 
     # ------------------------------------------------------------ specs
 
@@ -237,23 +270,17 @@ class ThrowEnv(EnvBase):
         if self.target_focus is not None:
             target = self.target_focus.sample(k, gen)
         if init is not None:
-            def pick(key: str, width: int) -> torch.Tensor | None:
+            def pick(key: str) -> torch.Tensor | None:
                 v = init.get(key, None)
-                if v is None:
-                    return None
-                v = torch.as_tensor(v).to("cpu", torch.float64).reshape(self.num_envs, width)[ids_t]
-                if not torch.isfinite(v).all():
-                    raise ValueError(f"init.{key}: contains NaN or inf")
-                return v
-            if (v := pick("q0", 3)) is not None:
+                return None if v is None else self._config_rows(f"init.{key}", v)[ids_t]
+            if (v := pick("q0")) is not None:
                 q0 = v
-            if (v := pick("target", 2)) is not None:
+            if (v := pick("target")) is not None:
                 target = v
-            if (v := pick("object", 5)) is not None:
-                self._check_object(v)
+            if (v := pick("object")) is not None:
                 true = {f: v[:, i] for i, f in enumerate(OBJECT_FIELDS)}
                 est = sampling.estimate_objects(cfg, true, gen)
-            if (v := pick("object_obs", 5)) is not None:
+            if (v := pick("object_obs")) is not None:
                 est = {f: v[:, i] for i, f in enumerate(OBJECT_FIELDS)}
         ids = ids_t.numpy()
         self.sim.set_objects(ids, {f: true[f].numpy() for f in OBJECT_FIELDS})
@@ -278,17 +305,6 @@ class ThrowEnv(EnvBase):
         """The crossing elevation of each env's object [N] (m): the target's, or the highest its
         centre can be while it touches the floor."""
         return torch.maximum(self._target[:, 1], 0.5 * torch.hypot(self._obj_true[:, 1], self._obj_true[:, 2]))
-
-    def _check_object(self, obj: torch.Tensor) -> None:
-        tray = self.cfg.tray.size
-        for i, f in enumerate(OBJECT_FIELDS):
-            col = obj[:, i]
-            if not torch.isfinite(col).all() or (col <= 0).any():
-                raise ValueError(f"object.{f}: must be finite and > 0, got {col.tolist()}")
-        if (obj[:, 1] > min(tray[0], tray[1])).any():
-            raise ValueError(f"object.width: wider than the tray ({min(tray[:2])} m): {obj[:, 1].tolist()}")
-        if (obj[:, 3:] > 2.0).any():
-            raise ValueError(f"object.mu_s/mu_k: friction must be in (0, 2], got {obj[:, 3:].tolist()}")
 
     # ------------------------------------------------------------ step
 
