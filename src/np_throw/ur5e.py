@@ -179,22 +179,31 @@ def read_trajectory(path: str | Path) -> Trajectory:
             raise ValueError(f"{path}: missing arrays {missing}")
         time, q, qd = arrays["time"], arrays["q"], arrays["qd"]
         qdd, jerk = arrays.get("qdd"), arrays.get("jerk")
+        if time.ndim != 1:
+            raise ValueError(f"{path}: array 'time' has shape {time.shape}, expected (T,) (one time per sample)")
+        for name, a in (("q", q), ("qd", qd), ("qdd", qdd), ("jerk", jerk)):
+            if a is not None and a.shape != (len(time), N_UR):
+                raise ValueError(f"{path}: array '{name}' has shape {a.shape}, expected ({len(time)}, {N_UR}) "
+                                 f"(T = {len(time)} samples of 'time', {N_UR} UR joints)")
     else:
         num = read_table(path, TRAJECTORY_COLUMNS, "trajectory")
+        extra = [c for c in num.columns if c not in TRAJECTORY_COLUMNS]
+        if extra:
+            raise ValueError(f"{path}:1: unexpected columns {extra} (a trajectory CSV has exactly "
+                             f"time, q_0..q_5, qd_0..qd_5; nothing else is streamed)")
         time = num["time"].to_numpy(np.float64)
         q = num[[f"q_{i}" for i in range(N_UR)]].to_numpy(np.float64)
         qd = num[[f"qd_{i}" for i in range(N_UR)]].to_numpy(np.float64)
         qdd = jerk = None
-    if len(time) < 2 or q.shape != (len(time), N_UR) or qd.shape != (len(time), N_UR):
-        raise ValueError(f"{path}: need at least 2 samples of time, q [T, 6] and qd [T, 6]")
-    if not (np.isfinite(time).all() and np.isfinite(q).all() and np.isfinite(qd).all()):
-        raise ValueError(f"{path}: contains NaN or inf")
+    if len(time) < 2:
+        raise ValueError(f"{path}: need at least 2 samples, got {len(time)}")
+    for name, a in (("time", time), ("q", q), ("qd", qd), ("qdd", qdd), ("jerk", jerk)):
+        if a is not None and not np.isfinite(a).all():
+            k = int(np.argmax(~np.isfinite(a).reshape(len(a), -1).all(axis=1)))
+            raise ValueError(f"{path}: {name} contains NaN or inf (sample {k}, t = {time[k]:g} s)")
     step = np.diff(time)
     if (step <= 0).any() or np.ptp(step) > 1e-6 * max(step.mean(), 1e-12) + 1e-9:
         raise ValueError(f"{path}: time must increase at a constant rate")
-    for name, a in (("qdd", qdd), ("jerk", jerk)):
-        if a is not None and (a.shape != q.shape or not np.isfinite(a).all()):
-            raise ValueError(f"{path}: {name} must be finite and of shape {q.shape}, like q")
     traj = Trajectory(time=time, q=q, qd=qd, qdd=qdd, jerk=jerk, derived=False)
     if qdd is None:
         traj = derived_accelerations(traj)
