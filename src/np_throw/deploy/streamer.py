@@ -144,7 +144,10 @@ def stream(traj: Trajectory, robot: Robot, cfg: DeployConfig, clock: Clock | Non
         try:
             robot.speed_stop(cfg.stop_deceleration)
         finally:
-            _write(log, t_log, traj, q_meas, qd_meas)
+            try:
+                _write(log, t_log, traj, q_meas, qd_meas)
+            except OSError as werr:  # the stop's reason stays the error; the lost log is a note on it
+                err.add_note(f"the log {log} could not be written: {werr}")
         raise
     path = _write(log, t_log, traj, q_meas, qd_meas)
     return StreamResult(status=status, samples_sent=sent, log=path, max_tracking_error=worst, max_late=max_late)
