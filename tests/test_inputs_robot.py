@@ -142,3 +142,34 @@ def test_deploy_names_a_repeated_column_and_an_array_of_the_wrong_shape(
         assert code == 2 and all(w in line for w in want), line
         assert hashes(path.parent) == before
     assert no_motion == []
+
+
+# ------------------------------------------------------------------ 4. plan's outputs
+
+
+@pytest.mark.parametrize("flag,name,match", [
+    ("--plot", "throw.txt", "expected a file ending in"),
+    ("--plot", "file.png/throw.png", "is a file, not a directory"),
+    ("--plot", ".", "is a directory"),
+    ("--video", "throw.avi", "expected a file ending in"),
+    ("--out", "file.png", "is a file, not a directory"),
+])
+def test_plan_checks_its_outputs_before_it_simulates(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                      capsys: pytest.CaptureFixture, flag: str, name: str,
+                                                      match: str) -> None:
+    import np_throw.planning.plan as plan_cli
+
+    def never(*args: object, **kw: object) -> None:
+        raise AssertionError("simulated before the outputs were checked")
+
+    monkeypatch.setattr(plan_cli, "plan_throw", never)
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "file.png").write_text("a file")
+    checkpoint = ROOT / "checkpoints" / "cpu_seed0.pt"
+    before = hashes(tmp_path)
+    code = plan_cli.main(["--checkpoint", str(checkpoint), "--target", "2.0", "0.15", "--object", "wood_block",
+                          "--candidates", "2", flag, name])
+    assert code == 2
+    line = one_line(capsys.readouterr().err, "error:")
+    assert flag in line and match in line, line
+    assert hashes(tmp_path) == before

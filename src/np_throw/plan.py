@@ -2,7 +2,8 @@
 
 import sys
 
+from np_throw.cli import run_main
 from np_throw.planning.plan import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run_main(lambda: sys.exit(main()))  # Ctrl-C: one line 'interrupted', 130

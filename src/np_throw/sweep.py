@@ -39,6 +39,7 @@ from tqdm import tqdm
 
 from np_throw.cli import fail, run_main
 from np_throw.config import ConfigError, check, from_dict, load_yaml, read_yaml
+from np_throw.run_lock import holder
 from np_throw.tables import read_csv
 
 
@@ -140,6 +141,10 @@ def run_job(job: Job, grid: Grid, out: str | Path) -> dict[str, Any]:
     summary_path = run_dir / "eval" / "summary.json"
     status = "kept"
     if not summary_path.is_file():
+        busy = holder(run_dir)  # a second sweep of the same DIR: leave the cell to the one training it
+        if busy is not None:
+            raise CellError(f"cell {job.name}: {run_dir} is being trained by {busy} (another sweep of {out}?); "
+                            "wait for it to end")
         if (run_dir / "latest.pt").is_file():
             cmd, status = ["--run-dir", str(run_dir), "--resume"], "resumed"
         else:

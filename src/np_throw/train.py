@@ -38,7 +38,7 @@ from np_throw.checkpoint import (
     read_checkpoint,
     upgrade_config,
 )
-from np_throw.cli import EXPECTED_ERRORS, fail
+from np_throw.cli import EXIT_INTERRUPTED, EXPECTED_ERRORS, fail
 from np_throw.config import read_yaml, to_dict
 from np_throw.curriculum import Curriculum
 from np_throw.demos import Demonstrations, read_demos, timed_search
@@ -48,7 +48,9 @@ from np_throw.envs.target_focus import TargetFocus
 from np_throw.evaluate import FixedConfigsEval
 from np_throw.modules import make_actor, make_critic, mean_action, value_norm_of
 from np_throw.numerics import PROBE_ROWS, resolve
+from np_throw.paths import check_output_dir
 from np_throw.ppo_loss import ThrowPPOLoss
+from np_throw.run_lock import RunLock
 from np_throw.train_config import Config, load_config, staged_reward
 
 # glibc maps and unmaps big tensors over and over on this machine kind; these made the
@@ -548,38 +550,77 @@ def trim_progress(run_dir: Path, iteration: int) -> None:
     df[df["iteration"] <= iteration].to_csv(path, index=False)
 
 
-def main(argv: list[str] | None = None) -> None:
-    """Parse the command line and train."""
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", default=None, help="YAML with env: and train: sections, or a shipped config's name")
-    p.add_argument("--run-dir", type=Path, default=None, help="default runs/<config name>")
-    p.add_argument("--resume", action="store_true", help="continue from <run_dir>/latest.pt")
-    p.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.lr=3e-4 env.sim.timestep=0.002")
-    args = p.parse_args(argv)
-    if argv is None and not all(k in os.environ for k in MALLOC_ENV):
-        os.environ.update(MALLOC_ENV)
-        os.execv(sys.executable, [sys.executable, "-m", "np_throw.train", *sys.argv[1:]])
+def start(args: argparse.Namespace) -> tuple[Path, Trainer, RunLock | None]:
+    """The run dir, its trainer (a new run's config written, a resumed run's checkpoint loaded)
+    and the run dir's lock, taken before anything in it changes."""
+    lock = None
     try:
         if args.resume:
             if args.run_dir is None or args.config is not None:
                 raise ValueError("--resume continues the config.yaml of --run-dir: give --run-dir, not --config "
                                  "(change values with section.key=value overrides)")
             run_dir = args.run_dir
+            if run_dir.is_dir():  # otherwise resume_trainer says it holds no run
+                check_output_dir(run_dir, "--run-dir")
+                lock = take_lock(run_dir)
             trainer = resume_trainer(run_dir, args.overrides)
         else:
             cfg = load_config(args.config, args.overrides)
             run_dir = args.run_dir or Path("runs") / (Path(args.config).stem if args.config else "paper")
+            check_output_dir(run_dir, "--run-dir")
+            run_dir.mkdir(parents=True, exist_ok=True)
+            lock = take_lock(run_dir)  # two new runs started at once: one of them trains
             if (run_dir / "config.yaml").exists() or (run_dir / "progress.csv").exists():
                 raise ValueError(f"{run_dir} already holds a run: pass --resume or choose another --run-dir")
-            run_dir.mkdir(parents=True, exist_ok=True)
             trainer = new_trainer(cfg, run_dir)
             write_config(trainer)
-    except EXPECTED_ERRORS as err:  # bad config, checkpoint, file, disk or permissions
-        fail(err)
+    except BaseException:
+        if lock is not None:
+            lock.release()
+        raise
+    return run_dir, trainer, lock
+
+
+def take_lock(run_dir: Path) -> RunLock:
+    """``run_dir``'s lock (RunDirBusy, a ValueError, naming the pid that holds it); says so when
+    it takes over the lock of a killed run."""
+    lock = RunLock(run_dir).acquire()
+    if (note := lock.takeover_note()) is not None:
+        print(note, flush=True)
+    return lock
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Parse the command line and train. Expected failures are one ``error:`` line and exit 2;
+    Ctrl-C is one ``interrupted`` line and exit 130 (the run resumes from its last checkpoint)."""
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", default=None, help="YAML with env: and train: sections, or a shipped config's name")
+    p.add_argument("--run-dir", type=Path, default=None,
+                   help="default runs/<config name>; one training process at a time (<run_dir>/train.lock)")
+    p.add_argument("--resume", action="store_true", help="continue from <run_dir>/latest.pt")
+    p.add_argument("overrides", nargs="*", help="section.key=value, e.g. train.lr=3e-4 env.sim.timestep=0.002")
+    args = p.parse_intermixed_args(argv)  # overrides before, between or after the options
+    if argv is None and not all(k in os.environ for k in MALLOC_ENV):
+        os.environ.update(MALLOC_ENV)
+        os.execv(sys.executable, [sys.executable, "-m", "np_throw.train", *sys.argv[1:]])
+    run_dir, lock = None, None
     try:
-        trainer.run()
-    except OSError as err:  # disk or permissions mid-run; anything else is a bug and keeps its traceback
-        fail(err)
+        try:
+            run_dir, trainer, lock = start(args)
+        except EXPECTED_ERRORS as err:  # bad config, checkpoint, file, busy run dir, disk or permissions
+            fail(err)
+        try:
+            trainer.run()
+        except OSError as err:  # disk or permissions mid-run; anything else is a bug and keeps its traceback
+            fail(err)
+    except KeyboardInterrupt:  # no checkpoint of a half-done iteration: the last complete one stays
+        hint = "" if lock is None else (f": python -m np_throw.train --run-dir {run_dir} --resume continues from "
+                                        "its last checkpoint")
+        print(f"interrupted{hint}", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)
+    finally:
+        if lock is not None:
+            lock.release()
     print(f"done: {trainer.frames} frames in {trainer.wall:.0f} s; best success {trainer.best_success:.3f}; "
           f"checkpoints in {run_dir}")
 

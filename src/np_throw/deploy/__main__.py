@@ -177,7 +177,8 @@ def kinematic_gate(traj: Trajectory, plan: PlanConfig, env: EnvConfig, accel_tol
 
 def main(argv: list[str] | None = None) -> int:
     """Command line; returns the exit status."""
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="python -m np_throw.deploy", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--trajectory", type=Path, required=True, help="trajectory.csv or .npz from plan --out")
     p.add_argument("--robot-ip", default=None, help="the robot's address (not needed with --dry-run)")
     p.add_argument("--dry-run", action="store_true", help="validate and simulate; no robot")

@@ -11,6 +11,8 @@ from np_throw.config import check, check_finite
 from np_throw.envs.config import RobotConfig
 from np_throw.ur5e import WRIST_MAPS
 
+MAX_CANDIDATES = 4096  # plan.candidates: more is a typo (each is an env of one batched simulation)
+
 
 @dataclass
 class SafetyConfig:
@@ -72,7 +74,8 @@ class PlanConfig:
     def validate(self) -> PlanConfig:
         """Raise ConfigError naming the first bad field; return self."""
         check_finite(self, "plan")
-        check(self.candidates >= 1, "plan.candidates", f"must be >= 1, got {self.candidates}")
+        check(1 <= self.candidates <= MAX_CANDIDATES, "plan.candidates",
+              f"must be in [1, {MAX_CANDIDATES}], got {self.candidates}")
         check(self.rate > 0, "plan.rate", f"must be > 0, got {self.rate}")
         check(self.sim_timestep is None or self.sim_timestep > 0, "plan.sim_timestep",
                f"must be > 0 or null, got {self.sim_timestep}")

@@ -10,7 +10,10 @@ upsampled to the 500 Hz command stream and put through the safety gate
 (:mod:`np_throw.planning.safety`). The best safe, successful candidate (smallest crossing error) is
 reported and, with ``--out``, exported: ``trajectory.csv``, ``trajectory.npz`` and
 ``summary.json``. Exit status 0 when a candidate passes the gate (and, with ``--out``, was
-written), 1 when export is refused, 2 on bad input.
+written), 1 when export is refused, 2 on bad input. ``--out``, ``--plot`` (a matplotlib format:
+``.png``, ``.pdf``, ``.svg``...) and ``--video`` (``.mp4`` or ``.gif``, its writer and an offscreen
+OpenGL context) are checked before anything is simulated; a picture that still cannot be written
+after the plan is one ``error:`` line and exit 2 (the export, if any, stands).
 
 Overrides: ``env.key=value`` change the checkpoint's environment (e.g.
 ``env.sim.timestep=0.002``), ``plan.key=value`` the planning settings
@@ -34,10 +37,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from np_throw.cli import EXIT_BAD_INPUT, EXPECTED_ERRORS
+from np_throw.cli import EXIT_BAD_INPUT, EXPECTED_ERRORS, bounded_int, run_main
 from np_throw.config import check_sections, load_section, to_dict
 from np_throw.envs.config import EnvConfig
-from np_throw.planning.config import PlanConfig
+from np_throw.paths import check_output_dir, check_output_file
+from np_throw.planning.config import MAX_CANDIDATES, PlanConfig
 from np_throw.planning.geometry import ClearanceTrace, ThrowGeometry
 from np_throw.planning.objects import ObjectModel, parse_object
 from np_throw.planning.safety import SafetyError, Violation, gate
@@ -355,16 +359,64 @@ def _report(result: PlanResult) -> str:
     return "\n".join(lines)
 
 
+def check_outputs(args: argparse.Namespace) -> None:
+    """``--out``, ``--plot`` and ``--video`` checked before anything is simulated: a directory that
+    can be made and written, a figure and a video of a kind the writers support, none of them an
+    input (the checkpoint, ``--config``) or the export; raises ValueError or RenderError."""
+    inputs = [args.checkpoint, *([args.config] if args.config else [])]
+    if args.out is not None:
+        check_output_dir(args.out, "--out")
+        inputs += [args.out / name for name in (*TRAJECTORY_FILES, SUMMARY_FILE)]
+    if args.plot is not None:
+        from np_throw.planning.throw_figure import figure_suffixes
+
+        check_output_file(args.plot, "--plot", figure_suffixes(), protect=inputs)
+    if args.video is not None:
+        from np_throw.planning.render import VIDEO_SUFFIXES, check_video
+
+        check_output_file(args.video, "--video", VIDEO_SUFFIXES, protect=inputs)
+        if args.plot is not None and args.plot.resolve() == args.video.resolve():
+            raise ValueError(f"--video {args.video}: is also --plot (give two files)")
+        check_video(args.video)
+
+
+def draw(result: PlanResult, args: argparse.Namespace) -> bool:
+    """The figure and the video of ``result`` (as asked for); False when one could not be written
+    (said in one ``error:`` line each)."""
+    from np_throw.planning.render import RenderError
+
+    ok = True
+    for flag, path in (("--plot", args.plot), ("--video", args.video)):
+        if path is None:
+            continue
+        try:
+            if flag == "--plot":
+                from np_throw.planning.throw_figure import plot_throw
+
+                print(f"wrote {plot_throw(result, path)}")
+            else:
+                from np_throw.planning.render import render_throw
+
+                print(f"wrote {render_throw(result, path)}")
+        except (RenderError, *EXPECTED_ERRORS) as err:
+            print(f"error: {flag} {path}: not written ({str(err).splitlines()[0] if str(err) else err!r})",
+                  file=sys.stderr)
+            ok = False
+    return ok
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command line; returns the exit status."""
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="python -m np_throw.plan", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", type=Path, required=True)
     p.add_argument("--target", type=float, nargs=2, metavar=("R", "Z"), required=True, help="target (m)")
     p.add_argument("--object", nargs="+", required=True, metavar="SPEC",
                    help="preset name or w=.. h=.. m=.. mu_s=.. mu_k=.. [shape=cylinder]")
     p.add_argument("--q0", type=float, nargs="+", default=None,
                    help="initial joints: 3 planar (sim) or 6 UR angles (rad); default: --candidates random")
-    p.add_argument("--candidates", type=int, default=None, help="random level-tray configurations (plan.candidates)")
+    p.add_argument("--candidates", type=bounded_int(1, MAX_CANDIDATES), default=None,
+                   help="random level-tray configurations (plan.candidates)")
     p.add_argument("--seed", type=int, default=None, help="seed of the candidates (plan.seed)")
     p.add_argument("--ee-speed-limit", type=float, default=None, help="m/s (plan.safety.ee_speed_limit)")
     p.add_argument("--force", action="store_true", help="export even when not predicted to succeed")
@@ -382,9 +434,12 @@ def main(argv: list[str] | None = None) -> int:
             plan_ov.append(f"plan.{key}={flag}")
     if args.force:
         plan_ov.append("plan.safety.require_success=false")
+    from np_throw.planning.render import RenderError
+
     try:
         check_sections(args.overrides, ("env", "plan"), "plan")
         plan = load_section(PlanConfig, "plan", args.config, plan_ov)
+        check_outputs(args)  # before the minutes of simulation, so that a bad path cannot waste them
         plan = plan.for_wrist(Policy(args.checkpoint, env_ov).cfg.env.robot.wrist)
         obj = parse_object(args.object)
         q0 = parse_q0(args.q0, plan)
@@ -396,23 +451,15 @@ def main(argv: list[str] | None = None) -> int:
                       file=sys.stderr)
             else:
                 print("wrote " + ", ".join(str(v) for v in export(result, args.out).values()))
-    except EXPECTED_ERRORS as err:
+    except (RenderError, *EXPECTED_ERRORS) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    if args.plot is not None:
-        from np_throw.planning.throw_figure import plot_throw
-        print(f"wrote {plot_throw(result, args.plot)}")
-    if args.video is not None:
-        from np_throw.planning.render import RenderError, render_throw
-        try:
-            print(f"wrote {render_throw(result, args.video)}")
-        except RenderError as err:
-            print(f"error: {err}", file=sys.stderr)
+    drawn = draw(result, args)
     if result.chosen is None:
         print(str(SafetyError(result.best.violations)), file=sys.stderr)
         return 1
-    return 0
+    return 0 if drawn else EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run_main(lambda: sys.exit(main()))  # Ctrl-C: one line 'interrupted', 130

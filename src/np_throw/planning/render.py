@@ -11,6 +11,7 @@ and the simulated object pose and draws the basket at the target.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import os
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,10 @@ BACKENDS = ("egl", "osmesa")
 INSTALL_HINT = ("install an offscreen OpenGL driver: apt-get install libegl1 libgl1-mesa-dri (EGL) or "
                 "libosmesa6 (OSMesa, with MUJOCO_GL=osmesa)")
 BASKET_RGBA = np.array([0.1, 0.3, 0.9, 0.6], dtype=np.float32)
+VIDEO_SUFFIXES = (".mp4", ".gif")  # what render_throw writes
+WRITERS = {".mp4": (("imageio", "imageio_ffmpeg"), "MP4 needs imageio and imageio-ffmpeg (pip install imageio "
+                    "imageio-ffmpeg), or write a .gif"),
+           ".gif": (("PIL",), "GIF needs Pillow (pip install pillow)")}
 
 
 class RenderError(RuntimeError):
@@ -121,11 +126,29 @@ def frames(result: Any, fps: float = 30.0, width: int = 640, height: int = 360) 
         renderer.close()
 
 
+def check_video(path: str | Path) -> Path:
+    """``--video`` checked before anything is simulated: a ``.mp4`` or ``.gif`` name, its writer
+    installed and an offscreen OpenGL context available; raises RenderError saying what is missing
+    (the output path itself: ``np_throw.paths.check_output_file``)."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in VIDEO_SUFFIXES:
+        raise RenderError(f"--video {path}: expected a file ending in {' or '.join(VIDEO_SUFFIXES)}")
+    modules, hint = WRITERS[suffix]
+    if any(importlib.util.find_spec(m) is None for m in modules):
+        raise RenderError(f"--video {path}: {hint}")
+    try:
+        _context(16, 16).free()
+    except RenderError as err:
+        raise RenderError(f"--video {path}: {err}") from None
+    return path
+
+
 def render_throw(result: Any, path: str | Path, fps: float = 30.0, width: int = 640, height: int = 360) -> Path:
     """Write the throw to ``path``: ``.mp4`` (imageio-ffmpeg) or ``.gif`` (Pillow)."""
     path = Path(path)
     suffix = path.suffix.lower()
-    if suffix not in (".mp4", ".gif"):
+    if suffix not in VIDEO_SUFFIXES:
         raise RenderError(f"--video: expected a .mp4 or .gif path, got {path}")
     imgs = frames(result, fps, width, height)
     path.parent.mkdir(parents=True, exist_ok=True)

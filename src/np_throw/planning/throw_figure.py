@@ -7,6 +7,7 @@ throwing plane with the stand, the tray path, the target and the basket.
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -15,12 +16,20 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.backend_bases import FigureCanvasBase  # noqa: E402
 
 from np_throw.ur5e import (  # noqa: E402
     UR_JOINTS,  # noqa: E402
     UR_PLANAR,
     ur_to_planar,
 )
+
+
+def figure_suffixes() -> tuple[str, ...]:
+    """The file endings ``plot_throw`` can write: matplotlib's savefig formats (``.png``, ``.pdf``,
+    ``.svg``, ...), ``.pgf`` only where its TeX engine is installed."""
+    kinds = sorted(FigureCanvasBase.get_supported_filetypes())
+    return tuple(f".{k}" for k in kinds if k != "pgf" or shutil.which(matplotlib.rcParams["pgf.texsystem"]))
 
 
 def plot_throw(result: Any, path: str | Path) -> Path:
