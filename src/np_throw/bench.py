@@ -12,7 +12,7 @@ autoreset), the baselines replaying PD controls of random jerk integrated the sa
 physics is measured before and after the env and averaged (the machine's speed drifts).
 Prints one line per measurement and, last, one JSON object:
 ``env_steps_per_s``, ``gym_vector_steps_per_s``, ``raw_physics_steps_per_s`` (in env steps),
-``gym_steps_per_s``, ``ratio_vs_raw``, ``ratio_gym_vector_vs_env``, ``ratio_vs_gym``,
+``gym_steps_per_s`` (null with ``--gym-steps 0``), ``ratio_vs_raw``, ``ratio_gym_vector_vs_env``, ``ratio_vs_gym``,
 ``num_envs``, ``timestep``, ``substeps``.
 """
 
@@ -28,13 +28,14 @@ import mujoco.batch
 import numpy as np
 import torch
 
-from np_throw.cli import run_main
+from np_throw.cli import MAX_ENVS, bounded_int, run_main
 from np_throw.envs import ThrowEnv, make_env
 from np_throw.envs.config import EnvConfig, load_env_config
 from np_throw.envs.physics import CTRL_SPEC
 from np_throw.envs.transforms import integrate
 
 RESET_SEED = 1  # all three runs start from the same sampled reset states
+MAX_STEPS = 100_000  # env steps per measurement; more is a typo
 
 
 def bench_env(cfg: EnvConfig, n: int, steps: int) -> float:
@@ -155,15 +156,15 @@ def bench_gym(cfg: EnvConfig, n: int, steps: int) -> float | None:
 
 def main(argv: list[str] | None = None) -> dict:
     """Run the three measurements; print them and the JSON summary."""
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--num-envs", type=int, default=1024)
-    p.add_argument("--steps", type=int, default=16, help="env steps per measurement")
-    p.add_argument("--gym-steps", type=int, default=3, help="env steps for the (slow) gymnasium baseline")
+    p = argparse.ArgumentParser(prog="python -m np_throw.bench",
+                                description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--num-envs", type=bounded_int(1, MAX_ENVS), default=1024)
+    p.add_argument("--steps", type=bounded_int(1, MAX_STEPS), default=16, help="env steps per measurement")
+    p.add_argument("--gym-steps", type=bounded_int(0, MAX_STEPS), default=3,
+                   help="env steps for the (slow) gymnasium baseline; 0 skips it")
     p.add_argument("--config", type=Path, default=None)
     p.add_argument("overrides", nargs="*", help="env.key=value config overrides")
-    args = p.parse_args(argv)
-    if args.num_envs < 1 or args.steps < 1:
-        p.error("--num-envs and --steps must be >= 1")
+    args = p.parse_intermixed_args(argv)
     cfg = load_env_config(args.config, args.overrides)
     n = args.num_envs
     print(f"N={n}, timestep {cfg.sim.timestep} s, {cfg.sim.substeps} substeps per env step, "
@@ -176,8 +177,10 @@ def main(argv: list[str] | None = None) -> dict:
         print(f"gymnasium ThrowVectorEnv {gym_vec:7.0f} env steps/s ({gym_vec / env:.2f}x the TorchRL env)")
     raw = 0.5 * (raw_before + bench_raw(cfg, n, args.steps))
     print(f"raw mujoco.batch      {raw:10.0f} env steps/s")
-    gym_rate = bench_gym(cfg, n, args.gym_steps)
-    if gym_rate is None:
+    gym_rate = bench_gym(cfg, n, args.gym_steps) if args.gym_steps else None
+    if not args.gym_steps:
+        print("gymnasium SyncVectorEnv  (skipped: --gym-steps 0)")
+    elif gym_rate is None:
         print("gymnasium SyncVectorEnv  (not installed: pip install -e \".[bench]\")")
     else:
         print(f"gymnasium SyncVectorEnv {gym_rate:8.0f} env steps/s")

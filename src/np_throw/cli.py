@@ -14,6 +14,8 @@ from np_throw.config import ConfigError
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130  # the shell's code for a process ended by SIGINT
+MAX_CONFIGS = 1 << 20  # configurations one command evaluates (hours on 2 cores); more is a typo
+MAX_ENVS = 1 << 16  # simulations one batched env holds (~100 kB each)
 EXPECTED_ERRORS = (ConfigError, CheckpointError, FileNotFoundError, ValueError, OSError)
 
 

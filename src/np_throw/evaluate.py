@@ -23,9 +23,10 @@ from typing import Any
 import pandas as pd
 from tqdm import tqdm
 
-from np_throw.cli import EXPECTED_ERRORS, fail
+from np_throw.cli import EXPECTED_ERRORS, MAX_CONFIGS, MAX_ENVS, bounded_int, fail, run_main
 from np_throw.envs.config import EnvConfig
 from np_throw.motion import motion_summary
+from np_throw.paths import check_output_dir, check_output_file
 from np_throw.rollout import Policy, config_init, frozen_env, read_configs, run_episodes, sample_table
 
 
@@ -107,21 +108,35 @@ def write_evaluation(df: pd.DataFrame, summary: dict[str, Any], out: str | Path)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
 
+def check_outputs(out: Path, inputs: list[Path]) -> None:
+    """``--out`` checked before anything is simulated: a directory that can be made and written,
+    and none of the files an evaluation writes there one of its ``inputs``."""
+    check_output_dir(out, "--out")
+    for name in ("episodes.csv", "summary.json", "table3.csv", "table3.md"):
+        check_output_file(out / name, "--out", protect=inputs)
+
+
 def main(argv: list[str] | None = None) -> None:
-    """Command line."""
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    """Command line; expected failures are one ``error:`` line and exit 2."""
+    p = argparse.ArgumentParser(prog="python -m np_throw.evaluate",
+                                description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--checkpoint", type=Path, required=True)
     p.add_argument("--table3", action="store_true",
                    help="the paper's Table III in simulation (np_throw.planning.table3); env.*, plan.* overrides")
-    p.add_argument("--num-configs", type=int, default=4096)
+    p.add_argument("--num-configs", type=bounded_int(1, MAX_CONFIGS), default=4096)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--out", type=Path, default=None, help="directory for summary.json and episodes.csv")
     p.add_argument("--configs", type=Path, default=None, help="CSV of configurations instead of sampling")
-    p.add_argument("--batch", type=int, default=1024, help="configurations simulated at once")
+    p.add_argument("--batch", type=bounded_int(1, MAX_ENVS), default=1024, help="configurations simulated at once")
     p.add_argument("--matmul-dtype", choices=["float32", "bfloat16"], default=None,
                    help="the networks' numerics (default: the checkpoint's, or float32 where that is faster here)")
     p.add_argument("overrides", nargs="*", help="env.key=value changes to the checkpoint's config")
-    args = p.parse_args(argv)
+    args = p.parse_intermixed_args(argv)  # overrides before, between or after the options
+    if args.out is not None:
+        try:
+            check_outputs(args.out, [args.checkpoint, *([args.configs] if args.configs else [])])
+        except ValueError as err:
+            fail(err)
     if args.table3:
         _table3(args)
         return
@@ -161,4 +176,4 @@ def _table3(args: argparse.Namespace) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)  # Ctrl-C: one line 'interrupted', 130

@@ -19,20 +19,24 @@ import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from np_throw.cli import run_main  # noqa: E402
-from np_throw.tables import read_csv  # noqa: E402
+from np_throw.paths import check_output_file  # noqa: E402
+from np_throw.tables import read_table  # noqa: E402
 
 # The paper's headline (Sec. V: ~99 % after 1000 epochs, 2.62e8 frames, a little over an hour on
 # an RTX 4090 laptop GPU) and the 2-core goal of the training issue (95 % within 2 hours).
+DRAWN_COLUMNS = ["frames", "wall_time_s", "success_rate", "mean_return"]  # what the figure draws
+FIGURE = "learning_curves.png"
 PAPER = {"success": 99.0, "frames": 2.62e8, "wall_min": 60.0}
 CPU_GOAL = {"success": 95.0, "wall_min": 120.0}
 
 
 def load_progress(run_dir: Path) -> pd.DataFrame:
-    """A run's progress.csv; a clear error if there is none, it is empty or has no rows."""
+    """A run's progress.csv; a clear error if there is none, it is empty, has no rows or lacks a
+    column the figure draws (``DRAWN_COLUMNS``, finite numbers)."""
     path = Path(run_dir) / "progress.csv"
     if not path.is_file():
         raise FileNotFoundError(f"no progress.csv in {run_dir}")
-    return read_csv(path, "progress")
+    return read_table(path, DRAWN_COLUMNS, "progress")
 
 
 def draw_runs(run_dirs: list[Path], reference: bool = False) -> Figure:
@@ -72,18 +76,22 @@ def draw_runs(run_dirs: list[Path], reference: bool = False) -> Figure:
 
 
 def plot_runs(run_dirs: list[Path], out: Path, reference: bool = False) -> Path:
-    """Write ``draw_runs``' figure to ``out/learning_curves.png``."""
+    """Write ``draw_runs``' figure to ``out/learning_curves.png`` (checked first, as every run's
+    progress.csv is, before anything is drawn)."""
+    path = check_output_file(Path(out) / FIGURE, "--out")
+    for run in run_dirs:
+        load_progress(run)
     fig = draw_runs(run_dirs, reference)
     out.mkdir(parents=True, exist_ok=True)
-    path = out / "learning_curves.png"
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Command line."""
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    """Command line; expected failures are one ``error:`` line and exit 2."""
+    p = argparse.ArgumentParser(prog="python -m np_throw.plot",
+                                description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", type=Path, nargs="+")
     p.add_argument("--out", type=Path, default=None, help="default: the first run dir")
     p.add_argument("--reference", action="store_true",

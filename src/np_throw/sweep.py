@@ -39,6 +39,7 @@ from tqdm import tqdm
 
 from np_throw.cli import fail, run_main
 from np_throw.config import ConfigError, check, from_dict, load_yaml, read_yaml
+from np_throw.paths import check_output_dir
 from np_throw.run_lock import holder
 from np_throw.tables import read_csv
 
@@ -76,6 +77,8 @@ class Grid:
         check(bool(self.cells), "grid.cells", "needs at least one cell (name: [overrides])")
         check(bool(self.seeds), "grid.seeds", "needs at least one seed")
         for name, ov in self.cells.items():
+            check(isinstance(name, str), f"grid.cells.{name}",
+                  f"a cell's name is a string (it names run directories): write '{name}': [...] in quotes")
             check(name.replace("_", "").replace("-", "").isalnum(), f"grid.cells.{name}",
                   "names are letters, digits, - and _ (they name run directories)")
             check(isinstance(ov, list) and all("=" in o for o in ov), f"grid.cells.{name}",
@@ -110,7 +113,6 @@ def read_yaml_any(path: str | Path) -> dict[str, Any]:
     return data
 
 
-@dataclass
 class CellError(RuntimeError):
     """A cell's training or evaluation failed; the message names the cell and its log."""
 
@@ -258,8 +260,9 @@ def plot_summary(summary: pd.DataFrame, rows: pd.DataFrame, path: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> pd.DataFrame:
-    """Command line."""
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    """Command line; expected failures (a bad grid, a failing cell) are one ``error:`` line and exit 2."""
+    p = argparse.ArgumentParser(prog="python -m np_throw.sweep",
+                                description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--grid", type=Path, required=True)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--ray", default=None, metavar="ADDRESS",
@@ -268,6 +271,7 @@ def main(argv: list[str] | None = None) -> pd.DataFrame:
     args = p.parse_args(argv)
     grid = load_grid(args.grid)
     read_yaml(grid.config)  # a missing base config fails now, not in the first cell
+    check_output_dir(args.out, "--out")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "grid.json").write_text(json.dumps(asdict(grid), indent=2))
     try:

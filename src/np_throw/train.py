@@ -593,7 +593,8 @@ def take_lock(run_dir: Path) -> RunLock:
 def main(argv: list[str] | None = None) -> None:
     """Parse the command line and train. Expected failures are one ``error:`` line and exit 2;
     Ctrl-C is one ``interrupted`` line and exit 130 (the run resumes from its last checkpoint)."""
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="python -m np_throw.train",
+                                description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", default=None, help="YAML with env: and train: sections, or a shipped config's name")
     p.add_argument("--run-dir", type=Path, default=None,
                    help="default runs/<config name>; one training process at a time (<run_dir>/train.lock)")

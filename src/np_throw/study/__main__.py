@@ -9,7 +9,8 @@ from pathlib import Path
 
 import pandas as pd
 
-from np_throw.cli import int_list, run_main
+from np_throw.cli import MAX_CONFIGS, MAX_ENVS, bounded_int, int_list, run_main
+from np_throw.paths import check_output_dir, check_output_file
 from np_throw.rollout import Policy
 from np_throw.study import __doc__ as STUDY_DOC
 from np_throw.study import generalization, performance, sensitivity, uncertainty
@@ -26,22 +27,26 @@ DEFAULTS = {"performance": (4096, [0, 1, 2]), "generalization": (512, [0]), "sen
 
 def main(argv: list[str] | None = None) -> dict:
     """Run one study; write DIR/<name>.csv, .png, .md, .json and print the markdown."""
-    p = argparse.ArgumentParser(description=STUDY_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="python -m np_throw.study",
+                                description=STUDY_DOC, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("name", choices=sorted(STUDIES))
     p.add_argument("--checkpoint", type=Path, action="append", required=True,
                    help="the policy; uncertainty takes several (--checkpoint A --checkpoint B ...)")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--num-configs", type=int, default=None,
+    p.add_argument("--num-configs", type=bounded_int(1, MAX_CONFIGS), default=None,
                    help="configurations per cell and seed (default: performance 4096, generalization 512, "
                         "sensitivity 2048, uncertainty 1024)")
     p.add_argument("--seeds", type=int_list, default=None,
                    help="comma-separated, e.g. 0,1,2 (default: performance 0,1,2, the others 0)")
-    p.add_argument("--batch", type=int, default=2048, help="simulations per batched env")
+    p.add_argument("--batch", type=bounded_int(1, MAX_ENVS), default=2048, help="simulations per batched env")
     p.add_argument("--no-progress", action="store_true")
     p.add_argument("overrides", nargs="*", help="env.key=value, e.g. env.sim.timestep=0.001")
-    args = p.parse_args(argv)
+    args = p.parse_intermixed_args(argv)  # overrides before, between or after the options
     if len(args.checkpoint) > 1 and args.name not in MULTI:
         p.error(f"{args.name} studies one --checkpoint (several: {', '.join(MULTI)})")
+    check_output_dir(args.out, "--out")
+    for suffix in (".csv", ".png", ".md", ".json"):  # before the minutes of simulation
+        check_output_file(args.out / f"{args.name}{suffix}", "--out", protect=args.checkpoint)
     study = STUDIES[args.name]
     n = args.num_configs or DEFAULTS[args.name][0]
     args.seeds = args.seeds or DEFAULTS[args.name][1]
