@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -14,6 +15,7 @@ import yaml
 from np_throw.cli import EXPECTED_ERRORS
 from np_throw.config import load_section
 from np_throw.envs.config import PLANAR_JOINTS
+from np_throw.paths import check_output_dir, check_output_file
 from np_throw.planning.config import PlanConfig
 from np_throw.sysid.config import SysidRun, load_sysid_run
 from np_throw.sysid.logs import LogError, RobotLog, read_log, write_hardware_log
@@ -21,24 +23,54 @@ from np_throw.ur5e import TRAJECTORY_COLUMNS, file_sha256
 
 
 def parse_inject(items: list[str]) -> list[dict]:
-    """``NAME:param=v[,v,v];param2=..`` strings -> ``robot.effects`` entries."""
+    """``NAME:param=v[,v,v];param2=..`` strings -> ``robot.effects`` entries, each checked against
+    the effect library (known effect and parameters, numbers within bounds, not all at the
+    null values that change nothing); errors name the spec and the field."""
+    from np_throw.envs.effects import EFFECTS
+
     out = []
     for item in items:
-        name, _, rest = item.partition(":")
-        params = {}
-        for part in filter(None, rest.split(";")):
-            key, eq, val = part.partition("=")
-            if not eq:
-                raise ValueError(f"--inject {item!r}: expected NAME:param=value")
-            vals = [float(v) for v in val.split(",")]
-            params[key.strip()] = vals if len(vals) > 1 else vals[0]
-        out.append({"name": name.strip(), "params": params})
+        name, _, rest = (s.strip() for s in item.partition(":"))
+        if not name:
+            raise ValueError(f"--inject {item!r}: no effect name; expected NAME:param=value, e.g. delay:delay=0.03")
+        if name not in EFFECTS:
+            raise ValueError(f"--inject {item!r}: unknown effect {name!r}; the library has {sorted(EFFECTS)}")
+        cls = EFFECTS[name]
+        params: dict = {}
+        for part in filter(None, (x.strip() for x in rest.split(";"))):
+            key, eq, val = (x.strip() for x in part.partition("="))
+            if not eq or not key:
+                raise ValueError(f"--inject {item!r}: {part!r} is not param=value")
+            if key not in {prm.name for prm in cls.params}:
+                raise ValueError(f"--inject {item!r}: effect {name!r} has no parameter {key!r}; expected "
+                                 f"{[prm.name for prm in cls.params]}")
+            if key in params:
+                raise ValueError(f"--inject {item!r}: {key} given twice")
+            try:
+                vals = [float(v) for v in val.split(",")]
+            except ValueError:
+                raise ValueError(f"--inject {item!r}: {key} = {val!r} is not a number "
+                                 "(or comma-separated numbers, one per joint)") from None
+            if not all(math.isfinite(v) for v in vals):
+                raise ValueError(f"--inject {item!r}: {key} = {val!r} is not finite")
+            params[key] = vals if len(vals) > 1 else vals[0]
+        try:
+            vec = cls.from_dict(params, len(PLANAR_JOINTS))
+        except ValueError as err:
+            raise ValueError(f"--inject {item!r}: {err}") from None
+        if np.array_equal(vec, cls.null(len(PLANAR_JOINTS))):
+            raise ValueError(f"--inject {item!r}: every parameter of {name!r} at its null value injects nothing; "
+                             f"give one, e.g. {name}:{cls.params[0].name}=<value>")
+        out.append({"name": name, "params": params})
     return out
 
 
-def _read_logs(paths: list[str]) -> list[RobotLog]:
+def _read_logs(paths: list[str], cfg: SysidRun) -> list[RobotLog]:
     """The logs of ``paths`` (files, or directories of CSVs); says which directories held none,
-    and refuses a log given twice (it would be both training and held-out data)."""
+    refuses a log given twice (it would be both training and held-out data) and one whose
+    measured joints do not follow their commands (``dataset.check_tracking``)."""
+    from np_throw.sysid.dataset import check_tracking
+
     files: list[Path] = []
     for p in paths:
         path = Path(p)
@@ -60,7 +92,23 @@ def _read_logs(paths: list[str]) -> list[RobotLog]:
             raise LogError(f"{f}: the same log as {seen[key]} (given twice, it would count as training and "
                            "held-out data)")
         seen[key] = f
-    return [read_log(f) for f in files]
+    logs = [read_log(f) for f in files]
+    check_tracking(logs, cfg.sysid)
+    return logs
+
+
+def _inputs(args: argparse.Namespace, files: list[Path] | None = None) -> list[Path]:
+    """The files a command reads (its config files and ``files``): never written over."""
+    return [Path(p) for p in (args.config, args.plan_config) if p] + list(files or [])
+
+
+def _check_outputs(args: argparse.Namespace, names: list[str], inputs: list[Path]) -> Path:
+    """``--out`` and the files ``names`` the command will write there, checked before any work
+    (np_throw.paths): a directory that can take them, none of them an input."""
+    out = check_output_dir(args.out, "--out")
+    for n in names:
+        check_output_file(out / n, "--out", protect=inputs)
+    return out
 
 
 def cmd_excite(args: argparse.Namespace, cfg: SysidRun) -> None:
@@ -69,7 +117,16 @@ def cmd_excite(args: argparse.Namespace, cfg: SysidRun) -> None:
     from np_throw.sysid.arm import ArmSim
     from np_throw.sysid.excite import excitation, simulate_logs
 
-    out = Path(args.out)
+    if args.inject and not args.simulate:
+        raise ValueError(f"--inject {args.inject[0]!r} needs --simulate: the effects go into simulated logs, "
+                         "and without --simulate none are written")
+    injected = parse_effects(parse_inject(args.inject), len(PLANAR_JOINTS)) if args.simulate else []
+    n = cfg.sysid.excite.num_trajectories
+    names = [f"excite_{i:02d}.csv" for i in range(n)]
+    if args.simulate:
+        check_output_dir(Path(args.out) / "logs", "--out")
+        names += [f"logs/log_{i:02d}.csv" for i in range(n)]
+    out = _check_outputs(args, names, _inputs(args))
     out.mkdir(parents=True, exist_ok=True)
     plan = args.plan
     sim = ArmSim(cfg.env)
@@ -82,7 +139,6 @@ def cmd_excite(args: argparse.Namespace, cfg: SysidRun) -> None:
     print(f"wrote {len(streams)} excitation trajectories ({cfg.sysid.excite.duration} s at "
           f"{cfg.sysid.excite.rate:g} Hz) to {out}")
     if args.simulate:
-        injected = parse_effects(parse_inject(args.inject), len(PLANAR_JOINTS))
         (out / "logs").mkdir(exist_ok=True)
         logs = simulate_logs(streams, sim, cfg.sysid.synthetic, [(e, p[None]) for e, p in injected],
                              names=[str(out / "logs" / f"log_{i:02d}.csv") for i in range(len(streams))], plan=plan)
@@ -97,10 +153,10 @@ def cmd_fit(args: argparse.Namespace, cfg: SysidRun) -> None:
     """The paper's stiffness / damping identification."""
     from np_throw.sysid.gains import fit_gains, identified_config
 
-    logs = _read_logs(args.measured)
+    logs = _read_logs(args.measured, cfg)
+    out = _check_outputs(args, ["model.yaml", "fit.json"], _inputs(args, [Path(log.path) for log in logs]))
     t0 = time.time()
     fit = fit_gains(logs, cfg, args.plan)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     new = identified_config(cfg, fit)
     with (out / "model.yaml").open("w") as fh:
@@ -124,7 +180,9 @@ def cmd_diagnose(args: argparse.Namespace, cfg: SysidRun) -> None:
     """Find, name and fix the missing arm effect."""
     from np_throw.sysid.diagnose import diagnose, summary_text, write_outputs
 
-    logs = _read_logs(args.measured)
+    logs = _read_logs(args.measured, cfg)
+    _check_outputs(args, ["report.json", "model.yaml", "fit_joints.png", "residuals.png", "actuator_model.npz"],
+                   _inputs(args, [Path(log.path) for log in logs]))
     t0 = time.time()
     d = diagnose(logs, cfg, progress=not args.quiet, plan=args.plan)
     rep = write_outputs(d, cfg, args.out)
@@ -139,7 +197,9 @@ def cmd_diagnose_throws(args: argparse.Namespace, cfg: SysidRun) -> None:
     """Find, name and fix the missing object effect."""
     from np_throw.sysid.throws import diagnose_throws, read_throws, throws_summary
 
-    rows = [t for path in args.measured for t in read_throws(path, args.plan)]
+    rows = [t for path in args.measured for t in read_throws(path, args.plan, cfg.env)]
+    _check_outputs(args, ["report.json", "model.yaml", "throws.png"],
+                   _inputs(args, [Path(p) for p in args.measured] + [Path(t.trajectory) for t in rows if t.trajectory]))
     t0 = time.time()
     rep = diagnose_throws(rows, cfg, args.out, progress=not args.quiet)
     rep["seconds"] = time.time() - t0

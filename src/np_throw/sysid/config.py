@@ -89,6 +89,15 @@ class SysidConfig:
     window: float = 0.4  # s, time windows of the "where" report
     gain_samples: int = 128  # fit: random (stiffness, damping) sets tried in parallel
     gain_factor: float = 3.0  # fit: search stiffness and damping within [1/f, f] x the start
+    # The plausibility of a measured log (fit and diagnose refuse a log that fails it, naming file and joints,
+    # ``dataset.check_tracking``): each joint's measured positions must follow its own command ...
+    track_swap_margin: float = 0.1  # rad: ... and not another joint's command closer (RMS) than its own by more
+    # than this (swapped columns; the 13 real logs: <= 0.007, synthetic logs with the library's effects at their
+    # test ranges' ends: <= 0.014, any swap of two moving joints in the real logs: >= 0.44)
+    track_correlation: float = 0.5  # ... and a joint commanded over at least track_min_range correlate with
+    # its command at least this much (a sign flip, another log's data; real logs: >= 0.997, synthetic logs with
+    # the library's effects at their test ranges' ends: >= 0.66)
+    track_min_range: float = 0.1  # rad
     seed: int = 0
     excite: ExciteConfig = field(default_factory=ExciteConfig)
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
@@ -101,6 +110,10 @@ class SysidConfig:
             check(getattr(self, name) > 0, f"sysid.{name}", f"must be > 0, got {getattr(self, name)}")
         check(0 < self.holdout < 1, "sysid.holdout", f"must be in (0, 1), got {self.holdout}")
         check(self.gain_factor > 1, "sysid.gain_factor", f"must be > 1, got {self.gain_factor}")
+        check(-1 <= self.track_correlation <= 1, "sysid.track_correlation",
+              f"must be in [-1, 1], got {self.track_correlation}")
+        for name in ("track_swap_margin", "track_min_range"):
+            check(getattr(self, name) > 0, f"sysid.{name}", f"must be > 0, got {getattr(self, name)}")
         check(0 <= self.screen <= 1, "sysid.screen", f"must be in [0, 1], got {self.screen}")
         for name in ("max_rounds", "scan_points", "throw_scan_points", "max_iter", "gain_samples", "workers"):
             check(int(getattr(self, name)) >= 1, f"sysid.{name}", "must be >= 1")

@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import yaml  # noqa: E402
 
-from np_throw.envs.config import EnvConfig  # noqa: E402
+from np_throw.envs.config import EnvConfig, config_limits  # noqa: E402
 from np_throw.envs.effects import Effect, Param  # noqa: E402
 from np_throw.envs.physics import BatchSim  # noqa: E402
 from np_throw.planning.config import PlanConfig  # noqa: E402
@@ -118,11 +118,14 @@ class Throw:
     obj: dict[str, float]
     crossing_z: float
     crossing_x: float
+    trajectory: str = ""  # the file of the command trajectory (read_throws)
 
 
-def read_throws(path: str | Path, plan: PlanConfig | None = None) -> list[Throw]:
-    """THROWS.csv -> throws; errors name the file and line."""
+def read_throws(path: str | Path, plan: PlanConfig | None = None, cfg: EnvConfig | None = None) -> list[Throw]:
+    """THROWS.csv -> throws; errors name the file and line. With ``cfg``, each object field must
+    lie within its physical range under it (``config_limits``: the width within the tray's)."""
     path = Path(path)
+    limits = config_limits(cfg) if cfg is not None else {}
     try:
         df = read_csv(path, "throws", rows=False)
     except (ValueError, FileNotFoundError) as err:
@@ -132,7 +135,7 @@ def read_throws(path: str | Path, plan: PlanConfig | None = None) -> list[Throw]
     if missing or extra:
         raise LogError(f"{path}:1: columns do not match {THROW_COLUMNS}: missing {missing}, extra {extra}")
     if df.empty:
-        raise LogError(f"{path}: no throws")
+        raise LogError(f"{path}: throws file has a header but no rows (one row per executed throw)")
     plan = plan or PlanConfig()
     out = []
     for i, row in df.iterrows():
@@ -141,6 +144,12 @@ def read_throws(path: str | Path, plan: PlanConfig | None = None) -> list[Throw]
             v = pd.to_numeric(row[c], errors="coerce")
             if not np.isfinite(v):
                 raise LogError(f"{path}:{line}: {c} is not a finite number: {row[c]!r}")
+        for c in OBJECT_FIELDS:
+            lo, hi = limits.get(c, (-np.inf, np.inf))
+            v = float(row[c])
+            if not lo <= v <= hi:
+                why = " (the tray's width)" if c == "width" and v > hi else ""
+                raise LogError(f"{path}:{line}: {c} = {v:g} is outside its physical range [{lo:g}, {hi:g}]{why}")
         traj_path = (path.parent / str(row["trajectory"])).resolve()
         try:
             traj = read_trajectory(traj_path)
@@ -148,7 +157,7 @@ def read_throws(path: str | Path, plan: PlanConfig | None = None) -> list[Throw]
             raise LogError(f"{path}:{line}: trajectory {row['trajectory']!r}: {err}") from None
         out.append(Throw(f"{path.stem}:{line}", traj.time - traj.time[0], ur_to_planar(traj.q, plan),
                          traj.qd[:, list(UR_PLANAR)], {f: float(row[f]) for f in OBJECT_FIELDS},
-                         float(row["crossing_z"]), float(row["crossing_x"])))
+                         float(row["crossing_z"]), float(row["crossing_x"]), str(traj_path)))
     return out
 
 
