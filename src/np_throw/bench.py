@@ -34,7 +34,7 @@ from np_throw.envs.config import EnvConfig, load_env_config
 from np_throw.envs.physics import CTRL_SPEC
 from np_throw.envs.transforms import integrate
 
-RESET_SEED = 1  # all three runs start from the same sampled reset states
+RESET_SEED = 1  # every measurement starts from the same sampled reset states
 MAX_STEPS = 100_000  # env steps per measurement; more is a typo
 
 
@@ -155,7 +155,8 @@ def bench_gym(cfg: EnvConfig, n: int, steps: int) -> float | None:
 
 
 def main(argv: list[str] | None = None) -> dict:
-    """Run the three measurements; print them and the JSON summary."""
+    """Run the measurements (env, gym vector env, raw physics before and after, gym baseline);
+    print them and the JSON summary."""
     p = argparse.ArgumentParser(prog="python -m np_throw.bench",
                                 description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--num-envs", type=bounded_int(1, MAX_ENVS), default=1024)

@@ -53,7 +53,8 @@ def arm_motion(qd: np.ndarray, jerk: np.ndarray, dt: float, release_time: np.nda
 
 def motion_summary(df: pd.DataFrame) -> dict[str, float]:
     """Median and 95th percentile of the settle time, the share settled and the median RMS jerks
-    over the released episodes of an ``episodes.csv`` table (NaN where there are none)."""
+    over the released episodes of an ``episodes.csv`` table (empty when none was released or the
+table has no motion columns)."""
     rel = df[df["released"]]
     if not len(rel) or "settle_time_s" not in rel:
         return {}

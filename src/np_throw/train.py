@@ -1,13 +1,16 @@
 """PPO training: ``python -m np_throw.train --config configs/<name>.yaml [key=value ...]``.
 
-TorchRL throughout: a ``Collector`` over ``make_env``, ``GAE``, ``ClipPPOLoss``, a
-TanhNormal ``ProbabilisticActor`` on the policy keys and a ``ValueOperator`` critic that also
-reads the privileged keys. Each iteration appends a row to ``<run_dir>/progress.csv``;
-``config.yaml`` (resolved) sits beside it; ``latest.pt`` and ``best.pt`` are checkpoints
-(networks, optimizer, observation-normalization statistics, counters); ``--resume``
-continues a killed run from ``latest.pt``. With ``train.eval_every`` the policy is also
-evaluated deterministically on a fixed set of configurations (``eval_configs.csv``) and
-``best.pt`` is the best of those evaluations.
+TorchRL throughout: a ``Collector`` over ``make_env``, ``GAE``, ``ClipPPOLoss`` (with the
+additions of :mod:`np_throw.ppo_loss`), a Gaussian ``ProbabilisticActor`` on the policy keys
+(``train.action_dist``: ``normal``, clipped by the env, or the older ``tanh_normal``) and a
+``ValueOperator`` critic that also reads the privileged keys. Each iteration appends a row to
+``<run_dir>/progress.csv``; ``config.yaml`` (resolved) sits beside it; ``latest.pt`` and
+``best.pt`` are checkpoints (networks, optimizer, observation-normalization statistics,
+counters); ``--resume`` continues a killed run from ``latest.pt``. With ``train.eval_every`` the
+policy is also evaluated deterministically on a fixed set of configurations
+(``eval_configs.csv``) and ``best.pt`` is the best of those evaluations. One process trains in a
+run dir at a time (``train.lock``, :mod:`np_throw.run_lock`); a second is refused with the
+holder's pid, and the lock of a killed run is taken over.
 """
 
 from __future__ import annotations

@@ -118,8 +118,9 @@ class TrainConfig:
     lr_schedule: str = "adaptive"  # adaptive (KL-driven, as rl-games) | fixed
     kl_target: float = 0.008  # adaptive schedule: lr / 1.5 above 2x, x 1.5 below 0.5x
     rescore_actions: bool = False  # score the collected actions as the loss does before updating.
-    # The collector's TanhNormal scores the exact pre-tanh sample, the loss the one rebuilt from the
-    # rounded action; once tanh saturates these differ (a KL of ~0.01 with no update)
+    # With tanh_normal the collector scores the exact pre-tanh sample, the loss the one rebuilt from
+    # the rounded action; once tanh saturates these differ (a KL of ~0.01 with no update). With
+    # normal both score the same stored action
     lr_min: float = 1e-6
     lr_max: float = 1e-2
     epochs: int = 5  # passes over each batch

@@ -15,10 +15,10 @@ safety gate did not pass reaches it:
 
 ``--dry-run`` runs the loop against a simulated robot on a virtual clock, without a robot or
 ur_rtde. The measured run is written to ``--log`` (default: ``robot_log.csv`` beside the
-trajectory) in the project's robot-log layout (``np_throw.ur5e.ROBOT_LOG_COLUMNS``), which
-``python -m np_throw.sysid`` reads. It is checked before anything moves: a ``.csv`` file that
-can be written, never the trajectory, its ``.csv`` / ``.npz`` sibling, its ``summary.json`` or
-the ``--config`` file.
+trajectory, ``robot_log_dry_run.csv`` with ``--dry-run``) in the project's robot-log layout
+(``np_throw.ur5e.ROBOT_LOG_COLUMNS``), which ``python -m np_throw.sysid`` reads. It is checked
+before anything moves: a ``.csv`` file that can be written, never the trajectory, its ``.csv`` /
+``.npz`` sibling, its ``summary.json`` or the ``--config`` file.
 Exit status: 0 completed, 1 refused (the robot did not move) or aborted (the robot was
 stopped), 2 bad input, 130 Ctrl-C.
 """

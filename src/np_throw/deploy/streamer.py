@@ -88,7 +88,7 @@ class VirtualClock:
 class StreamResult:
     """How a run ended and what it measured."""
 
-    status: str  # completed | aborted: <why> | interrupted
+    status: str  # "completed": an abort or Ctrl-C stops the robot, writes the log and re-raises
     samples_sent: int
     log: Path | None
     max_tracking_error: float  # rad

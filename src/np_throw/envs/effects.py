@@ -1,7 +1,8 @@
 """The library of candidate model effects that system identification can name and add.
 
 An effect is a small, named change to the robot model with its own parameters. There are
-two kinds:
+three kinds (``Effect.kind``; ``np_throw.sysid.throws`` adds a fourth, ``object``, for the
+thrown object's parameters):
 
 - command effects change the reference the joint servos track (delay, lag, rate limits),
   as a stateful filter over chunks of the physics-rate command stream, so the same code
@@ -78,7 +79,7 @@ class Effect:
     """Base class: a named model change with parameters ``params``."""
 
     name: ClassVar[str]
-    kind: ClassVar[str]  # "command" or "model"
+    kind: ClassVar[str]  # "command", "model" or "state" ("object": np_throw.sysid.throws)
     summary: ClassVar[str]
     params: ClassVar[tuple[Param, ...]]
 

@@ -18,7 +18,7 @@ CRITIC_OBS_KEYS = [("critic", k) for k in CRITIC_KEYS]
 
 
 def make_integrator(cfg: EnvConfig, joint_index: list[int], dt: float | None = None) -> JerkIntegrator:
-    """The JerkIntegrator of ``cfg`` at the sim rate (or at ``dt``, e.g. 1/500 for the robot)."""
+    """The JerkIntegrator of ``cfg`` at the sim rate (or at another step ``dt``)."""
     r = cfg.robot
     step = cfg.sim.timestep if dt is None else dt
     n_sub = int(round(1.0 / (cfg.sim.policy_rate * step)))

@@ -8,15 +8,17 @@ Per step (order of hooks):
    physics steps, switching the object's friction between mu_s and mu_k on slip.
 3. Task functions update the episode outcome, the reward terms and the termination: the
    object on the floor (or, with ``task.end_at_rest``, the outcome decided and the arm at
-   rest), arm or tray on the stand or floor, or ``task.horizon`` steps (the task's end, a
-   termination); a numerical failure truncates.
+   rest; with ``task.end_when_clear``, once the outcome is graded), the object on the arm
+   (``task.end_on_arm_contact``), arm or tray on the stand or floor, or ``task.horizon`` steps
+   (the task's end, a termination); a numerical failure truncates.
 4. Observations: ``("policy", "object" | "target")`` (the observed estimate and the target;
    the integrator adds q, qd, qdd and last action) and the privileged ``("critic", ...)``.
 
 The physics speaks numpy and the task torch: each step converts the command once on the way
 in and the substep record once on the way out. Code outside the env changes it only through
 its hooks: ``stage_reset`` (the next reset's configurations), ``set_reward`` (reward weights),
-``set_ranges`` (sampling ranges) and ``record_substeps`` (keep every substep for planning).
+``set_ranges`` (sampling ranges), ``set_target_focus`` (where training samples targets) and
+``record_substeps`` (keep every substep for planning).
 """
 
 from __future__ import annotations

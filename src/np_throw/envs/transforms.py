@@ -101,7 +101,8 @@ class JerkIntegrator(Transform):
     """Integrates normalized joint jerk [-1, 1]^J (x ``jerk_limit``) into substep commands.
 
     Args:
-        dt: integration step (s): the sim timestep, or 1/500 for the robot stream.
+        dt: integration step (s): the sim timestep (the robot stream is this integration
+            subsampled: ``np_throw.planning.trajectory``).
         n_sub: substeps per policy step.
         jerk_limit, qd_limit, qdd_limit: physical limits (rad/s^3, rad/s, rad/s^2).
         joint_index: which of the base env's joints the action drives (its indices into

@@ -10,7 +10,8 @@ its network learns normalized returns and its output is scaled back (``ValueNorm
 faster on AMX / AVX512-BF16 CPUs and on CUDA) while the first layer, which
 reads the raw normalized observations, and the output layer stay float32: rounding the inputs
 or the outputs to bfloat16 moves the policy's log-probabilities by several per cent, the inner
-layers by far less (``python -m np_throw.tools.bench_update`` measures both).
+layers by far less. ``python -m np_throw.tools.bench_update`` measures the update with float32
+and with bfloat16 inner layers.
 """
 
 from __future__ import annotations

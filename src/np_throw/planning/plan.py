@@ -421,7 +421,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ee-speed-limit", type=float, default=None, help="m/s (plan.safety.ee_speed_limit)")
     p.add_argument("--force", action="store_true", help="export even when not predicted to succeed")
     p.add_argument("--out", type=Path, default=None, help="export directory")
-    p.add_argument("--plot", type=Path, default=None, help="figure of the throw (PNG)")
+    p.add_argument("--plot", type=Path, default=None, help="figure of the throw (.png, .pdf, .svg, ...)")
     p.add_argument("--video", type=Path, default=None, help="offscreen rendering (.mp4 or .gif)")
     p.add_argument("--config", default=None, help="YAML with a plan: section (default: the PlanConfig defaults)")
     p.add_argument("overrides", nargs="*", help="env.key=value (checkpoint env) or plan.key=value")

@@ -105,7 +105,7 @@ class Renderer:
 
 
 def frames(result: Any, fps: float = 30.0, width: int = 640, height: int = 360) -> list[np.ndarray]:
-    """RGB frames [H, W, 3] of ``result.best`` (a :class:`~np_throw.plan.PlanResult`) at ``fps``."""
+    """RGB frames [H, W, 3] of ``result.best`` (a :class:`~np_throw.planning.plan.PlanResult`) at ``fps``."""
     from np_throw.planning.geometry import ThrowGeometry
 
     c, plan, env = result.best, result.plan_cfg, result.env_cfg

@@ -1,8 +1,9 @@
 """The safety gate: what must hold before a throw is exported to the robot.
 
 A trajectory is refused when it exceeds a joint position, velocity or acceleration limit,
-the end-effector speed limit, brings tray, object or arm closer to the stand or the floor
-than ``min_clearance``, or is not predicted to succeed (unless ``require_success`` is off,
+is not continuous (a q step beyond the integral of qd, or drift from it), does not end at
+rest, exceeds the end-effector speed limit, brings tray, object or arm closer to the stand or
+the floor than ``min_clearance``, or is not predicted to succeed (unless ``require_success`` is off,
 as ``plan --force`` does). Each refusal is a :class:`Violation` naming the limit, the joint
 or geom pair, the value, the bound and the first time it is broken.
 """

@@ -78,6 +78,7 @@ def run_table3(checkpoint: str | Path, plan: PlanConfig | None = None, overrides
     for oi, name in enumerate(OBJECTS):
         obj = PRESETS[name]
         policy = Policy(checkpoint, policy_overrides(plan, obj, overrides))
+        plan = plan.for_wrist(policy.cfg.env.robot.wrist)  # as plan_throw: the joint map of the policy's model
         n = len(targets)
         cands = simulate(policy, targets, np.tile(obj.true_row(), (n, 1)), np.tile(obj.observed_row(), (n, 1)),
                          None, plan, plan.seed + oi)

@@ -33,7 +33,8 @@ def figure_suffixes() -> tuple[str, ...]:
 
 
 def plot_throw(result: Any, path: str | Path) -> Path:
-    """Draw ``result.best`` (a :class:`~np_throw.plan.PlanResult`) to ``path`` (PNG)."""
+    """Draw ``result.best`` (a :class:`~np_throw.planning.plan.PlanResult`) to ``path`` (a
+    matplotlib format: ``.png``, ``.pdf``, ``.svg``, ...)."""
     c = result.best
     tr, plan, env = c.trajectory, result.plan_cfg, result.env_cfg
     fig, axes = plt.subplots(3, 2, figsize=(12, 10))

@@ -43,8 +43,8 @@ def edges(cfg: EnvConfig, col: str) -> np.ndarray:
 
 
 def tables(df: pd.DataFrame, cfg: EnvConfig) -> pd.DataFrame:
-    """The study's rows: the mass line, then every pair's 2-D bins (N/A where every
-    configuration of the bin would need mu_k > mu_s)."""
+    """The study's rows: the mass line, then every pair's 2-D bins (the figure marks N/A where
+    a bin would need mu_k > mu_s)."""
     line = binned(df, "mass", edges(cfg, "mass"))
     line.insert(0, "x", "mass")
     line.insert(0, "plot", "mass")

@@ -8,5 +8,9 @@
 - ``bench_update``: the PPO update in float32 against bfloat16 inner layers;
 - ``profile_train``: where one PPO iteration's time goes;
 - ``timestep_study``: the physics step against a fine reference (docs/timestep_study.md);
-- ``trace_throw``: one throw of a checkpoint, step by step.
+- ``trace_throw``: one throw of a checkpoint, step by step;
+- ``solver_speed``: env steps/s under MuJoCo solver settings, as ratios to the config's own;
+- ``ship_checkpoint``: make a trained checkpoint the shipped policy (checkpoints/README.md);
+- ``peer_sb3``: Stable-Baselines3's PPO on the same task, budget and evaluation;
+- ``bench_sysid``: the wall time of ``sysid diagnose``, with calibrations of the machine's speed.
 """

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from np_throw.cli import run_main
+from np_throw.cli import fail, run_main
 from np_throw.envs.config import EnvConfig
 from np_throw.sysid.arm import ArmSim
 
@@ -83,14 +83,15 @@ def run_once(measured: str, overrides: list[str], src: str | None) -> tuple[floa
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         sampler.join()
     if proc.returncode != 0:
-        raise SystemExit(f"diagnose failed ({' '.join(cmd)}):\n{err.strip()[-2000:]}")
+        last = err.strip().splitlines()[-1] if err.strip() else "no output"
+        fail(f"diagnose failed (exit {proc.returncode}: {' '.join(cmd)}): {last}")
     return wall, (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime), cores
 
 
 def main(argv: list[str] | None = None) -> None:
     """Run the benchmark and print a line per run and the mean wall time per source tree."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--measured", required=True, help="the logs (a directory or files' glob, as for diagnose)")
+    p.add_argument("--measured", required=True, help="the logs: a directory or a file, as diagnose takes them")
     p.add_argument("--runs", type=int, default=2, help="runs per source tree, interleaved")
     p.add_argument("--src", action="append", default=[], metavar="LABEL=DIR",
                    help="another source tree to time in turn (its src directory)")

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import torch
 
-from np_throw.cli import run_main
+from np_throw.cli import fail, run_main
 from np_throw.numerics import PROBE_ROWS, resolve
 from np_throw.train import Trainer
 from np_throw.train_config import load_config
@@ -51,7 +51,7 @@ def main() -> None:
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     if args.repeats < 1:
-        raise SystemExit("--repeats must be >= 1")
+        fail("--repeats must be >= 1")
     trainers: dict[str, Trainer] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for dt in DTYPES:

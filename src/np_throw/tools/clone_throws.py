@@ -25,7 +25,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from np_throw.cli import run_main
+from np_throw.cli import fail, run_main
 from np_throw.demos import read_demos, record
 from np_throw.envs import POLICY_KEYS
 from np_throw.modules import mean_action
@@ -61,14 +61,14 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     if args.epochs < 1 or args.lr <= 0 or args.keep < 0 or args.keep_envs < 1:
-        raise SystemExit("--epochs and --keep-envs must be >= 1, --lr > 0, --keep >= 0")
+        fail("--epochs and --keep-envs must be >= 1, --lr > 0, --keep >= 0")
     try:
         table = read_demos(args.demos)
     except ValueError as err:
-        raise SystemExit(str(err)) from None
+        fail(str(err))
     table = table[table["search_success"].astype(bool)].reset_index(drop=True)
     if table.empty:
-        raise SystemExit(f"{args.demos}: no successful demonstration to clone")
+        fail(f"{args.demos}: no successful demonstration to clone")
     pol = Policy(args.checkpoint, at_eval_timestep=False)  # the demonstrations' and the training's physics
     obs, act = record_demos(pol, table, args.seed)
     actor, own = record_own(pol, args.keep_envs, pol.cfg.env.task.horizon, args.seed + 1)

@@ -3,7 +3,7 @@
     python -m np_throw.tools.find_throw --iters 8 --pop 256
     python -m np_throw.tools.find_throw --segments 8 --pop 512 --iters 12 --q0 0 1.571 -1.571 --target-z 0.25
     python -m np_throw.tools.find_throw --configs 128 --pop 64 --iters 12 --segments 12 --out runs/reach.csv \\
-        target.r=[2.5,3.5]
+        env.target.r=[2.5,3.5]
 
 Single mode (no ``--configs``): maximizes how far a box (default 10 cm, 0.5 kg, mu 0.6)
 thrown from ``--q0`` (default the home pose) crosses the elevation ``--target-z``, minus 1.5 m
@@ -37,7 +37,7 @@ import pandas as pd
 import torch
 from torchrl.envs import TransformedEnv
 
-from np_throw.cli import run_main
+from np_throw.cli import fail, run_main
 from np_throw.demos import SPEED_LIMIT, SPEED_PENALTY, cem, timed_search
 from np_throw.envs import make_env
 from np_throw.envs.config import load_env_config
@@ -71,7 +71,7 @@ def crossing_distance(env: TransformedEnv, segments: torch.Tensor,
 def search_configs(args: argparse.Namespace) -> None:
     """Per-configuration mode: search each sampled configuration, write the CSV, print bands."""
     if args.out is None:
-        raise SystemExit("--configs needs --out (the CSV of configurations and results)")
+        fail("--configs needs --out (the CSV of configurations and results)")
     overrides = list(args.overrides) + ([] if args.timestep is None else [f"env.sim.timestep={args.timestep}"])
     cfg = load_env_config(args.config, overrides)
     table, seconds = timed_search(cfg, args.configs, args.pop, args.segments, args.iters, args.seed,
@@ -107,19 +107,19 @@ def main() -> None:
                    help="per-configuration mode: start every search from one far throw searched with this population")
     p.add_argument("--warm-iters", type=int, default=12, help="... and this many generations")
     p.add_argument("--warm-std", type=float, default=0.3, help="... and this std around it")
-    p.add_argument("overrides", nargs="*", help="env overrides (per-configuration mode), e.g. target.r=[2.5,3.5]")
+    p.add_argument("overrides", nargs="*", help="env overrides (per-configuration mode), e.g. env.target.r=[2.5,3.5]")
     args = p.parse_args()
     for name in ("iters", "pop", "segments"):
         if getattr(args, name) < 1:
-            raise SystemExit(f"--{name} must be >= 1")
+            fail(f"--{name} must be >= 1")
     if args.configs is not None:
         if args.configs < 1:
-            raise SystemExit("--configs must be >= 1")
+            fail("--configs must be >= 1")
         search_configs(args)
         return
     g = torch.Generator().manual_seed(args.seed)
     if args.overrides:
-        raise SystemExit("env overrides need --configs")
+        fail("env overrides need --configs")
     env = make_env(num_envs=args.pop, normalize=False,
                    overrides=None if args.timestep is None else [f"env.sim.timestep={args.timestep}"])
     best, _, extra = cem(lambda s: crossing_distance(env, s, args), 1, args.pop, args.segments, args.iters, g,

@@ -63,10 +63,10 @@ def main(argv: list[str] | None = None) -> None:
               f" saturated (|a| > {args.saturated})")
         print(f"before any update: KL {kl_collected:.4f} (collector's log-probs), {kl_rescored:.4f} (rescored);"
               + (f" collector minus rescored on saturated actions: {float(gap.mean()):.3g} nats" if len(gap) else ""))
-        with torch.no_grad():  # how far past the saturation the (pre-tanh) means sit
+        with torch.no_grad():  # how far past the saturation the means (pre-tanh for tanh_normal) sit
             loc = trainer.actor.module[0](flat.select(*trainer.actor.in_keys).clone())["loc"].abs()
         if comp.any():
-            print(f"pre-tanh mean |loc| of the saturated components: median {float(loc[comp].median()):.2f},"
+            print(f"Gaussian mean |loc| of the saturated components: median {float(loc[comp].median()):.2f},"
                   f" 99th percentile {float(loc[comp].float().quantile(0.99)):.2f}, max {float(loc[comp].max()):.2f}")
         old = rescored if t.rescore_actions else collected
         losses = trainer.update(batch)

@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import pandas as pd  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from np_throw.cli import run_main
+from np_throw.cli import fail, run_main
 from np_throw.evaluate import evaluate  # noqa: E402
 
 BANDS_M = (1.5, 2.0, 2.5, 3.0, 3.5)  # target distance bands (Table I: 1.5-3.5 m)
@@ -43,9 +43,9 @@ def study(run_dir: Path, configs: Path, overrides: list[str]) -> pd.DataFrame:
     """One row per snapshot and band."""
     snaps = sorted((run_dir / "snapshots").glob("iter_*.pt"))
     if not snaps:
-        raise SystemExit(f"no snapshots in {run_dir / 'snapshots'} (train.snapshot_every)")
+        fail(f"no snapshots in {run_dir / 'snapshots'} (train.snapshot_every)")
     if not configs.is_file():
-        raise SystemExit(f"no configurations {configs} (train.eval_every writes the run's; or pass --configs)")
+        fail(f"no configurations {configs} (train.eval_every writes the run's; or pass --configs)")
     rows = []
     for path in tqdm(snaps, unit="snapshots"):
         out = run_dir / "snapshot_evals" / path.stem
