@@ -124,7 +124,6 @@ def cmd_excite(args: argparse.Namespace, cfg: SysidRun) -> None:
     n = cfg.sysid.excite.num_trajectories
     names = [f"excite_{i:02d}.csv" for i in range(n)]
     if args.simulate:
-        check_output_dir(Path(args.out) / "logs", "--out")
         names += [f"logs/log_{i:02d}.csv" for i in range(n)]
     out = _check_outputs(args, names, _inputs(args))
     out.mkdir(parents=True, exist_ok=True)
