@@ -1,11 +1,12 @@
 """Find, name and fix the effect the arm model is missing (``python -m np_throw.sysid diagnose``).
 
 1. Where: residuals per joint, time window and operating condition (``where.py``).
-2. Candidates: every effect of the library not yet in the model (``effects.py``).
+2. Candidates: every effect of the library not yet named in this run (``effects.py``).
 3. Naming (``naming.py``): each candidate is fitted on the training trajectories and
    scored on held-out ones (split by trajectory) and by the BIC of the training fit; the
    best is named only when significant, else no missing effect is reported. Effects stack:
-   the next round runs on the augmented model, refitting the earlier effects jointly.
+   the next round runs on the augmented model; a candidate is screened with the earlier
+   effects held and refitted jointly with them when the screen comes near enough.
    Every candidate's report says its improvement against the threshold (near misses
    flagged), its parameters at a bound, unidentified or traded off against each other
    (``fitting.fit_quality``), and the best one is refitted with the unidentified frozen.

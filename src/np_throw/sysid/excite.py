@@ -5,11 +5,13 @@ forth around a centre near the home pose through rest-to-rest minimum-jerk segme
 (s = 10 tau^3 - 15 tau^4 + 6 tau^5) with random amplitudes and durations, so one set
 covers slow and fast motion, direction reversals and several arm configurations. Each
 segment is slowed down until its peak velocity, acceleration and jerk stay within
-``limit_fraction`` of the robot's limits, and trajectories whose arm or tray would touch
+``limit_fraction`` of the robot's velocity and acceleration limits and of
+``sysid.excite.jerk_limit``, and trajectories whose arm or tray would touch
 the stand or the floor are drawn again. The other three UR joints hold the home pose.
 
 ``simulate_logs`` runs the command streams through the arm model (with optional injected
-effects, for testing the diagnosis) and writes what a 20 Hz hardware log would hold.
+effects, for testing the diagnosis) into the logs a hardware recording would hold, at
+``syn.log_rate`` (written by ``sysid excite --simulate``).
 """
 
 from __future__ import annotations

@@ -222,7 +222,7 @@ def fit_quality(x: np.ndarray, ci: np.ndarray, cov: np.ndarray, lo: np.ndarray, 
 def refit_frozen(resid: Residuals, fit: Fit, cfg: SysidConfig) -> dict | None:
     """Refit ``fit`` with its unidentified parameters frozen at their null (nominal) values:
     what the identified ones become, and how much of the fit the frozen ones carried
-    (training RSS ratio). None when every parameter is identified or none is."""
+    (training RSS ratio). None when every parameter is identified; empty ``params`` when none is."""
     if not fit.quality or not fit.quality["unidentified"]:
         return None
     free = [e for e, _ in fit.found] + [fit.effect]

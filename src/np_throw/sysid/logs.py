@@ -1,12 +1,12 @@
 """Measured robot data: the paper's hardware log layout and the project's named-column CSV.
 
-Hardware layout (REFERENCE.md, "Hardware logs"): the header line
+Hardware layout (the paper's robot logs, e.g. ``../shared/data/ur5e_real``): the header line
 ``Time,gtPos,gtVel,cmdPos,cmdVel,cmdJerk``, then rows of 31 numbers: time, measured joint
 positions (6), measured velocities (6), commanded positions (6), commanded velocities (6),
 commanded jerks (6), joints in UR order. Logged at ~20 Hz with jittered timestamps.
 
 Project layout (written by ``np_throw.deploy``): named columns ``time``, ``q_cmd_i``,
-``qd_cmd_i``, ``q_meas_i``, ``qd_meas_i`` for the six joints (``np_throw.robot_log``).
+``qd_cmd_i``, ``q_meas_i``, ``qd_meas_i`` for the six joints (``np_throw.ur5e.ROBOT_LOG_COLUMNS``).
 
 Both read into a ``RobotLog``. Every problem is an error naming the file and line:
 missing or extra columns, wrong joint count, non-numbers and NaN, non-increasing time.

@@ -1,13 +1,13 @@
 """Naming rounds shared by the arm and the object diagnosis.
 
-Each round fits every candidate effect not yet in the model on the training data (jointly
-with the effects found so far), scores it on the held-out data and by the BIC of the
-training fit, and names the best candidate only when it is significant: the held-out gap
-shrinks by ``min_improvement``, more than half of the held-out items it changes at all
-improve, and the BIC
-drops by ``bic_threshold``; of significant candidates within ``occam_margin`` of the best
-held-out gap, the one with the lowest BIC. The next round runs on the augmented model; rounds stop when
-nothing is significant or after ``max_rounds``.
+Each round fits every candidate effect not yet named on the training data (first with the
+effects found so far held, jointly with them when that screen comes near enough), scores it
+on the held-out data and by the BIC of the training fit, and names the best candidate only
+when it is significant: the held-out gap shrinks by ``min_improvement``, more than half of the
+held-out items it changes at all improve, and the BIC drops by ``bic_threshold``; of
+significant candidates within ``occam_margin`` of the best held-out gap, the one with the
+lowest BIC. The next round runs on the augmented model; rounds stop when nothing is
+significant or after ``max_rounds``.
 """
 
 from __future__ import annotations

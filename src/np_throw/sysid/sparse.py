@@ -1,4 +1,4 @@
-"""When no library effect is significant: look for the missing term's form in the data.
+"""After the named effects: look for the form of whatever term the model still misses in the data.
 
 The acceleration the model misses, ``r = d/dt (qd_meas - qd_sim)`` per joint at the logged
 samples, is regressed on a library of physically named features of the command and the

@@ -340,7 +340,7 @@ def synthetic_throws(cfg: EnvConfig, n: int, seed: int, truth: list[tuple[Object
     """``n`` "measured" throws for testing: the scripted throw profile (``envs.scripted``) at
     random strengths on random objects, replayed with the hidden object effects ``truth``, the
     crossing of z = 0.5 m measured with Gaussian noise (m). Returns the throws and their UR
-    trajectories (to write with ``trajectory.write_trajectory``)."""
+    trajectories (to write with ``np_throw.ur5e.write_trajectory``)."""
     import torch
 
     from np_throw.envs.scripted import SEGMENT_STEPS, THROW_SEGMENTS
