@@ -117,12 +117,17 @@ def test_evaluate_refuses_a_count_it_could_not_hold_and_an_out_it_could_not_writ
 
 
 def test_evaluate_on_ctrl_c_says_interrupted_without_a_traceback() -> None:
+    # a shell's background job starts with SIGINT ignored, and Python keeps that: restore it
     proc = subprocess.Popen([sys.executable, "-m", "np_throw.evaluate", "--checkpoint", str(CHECKPOINT),
                              "--num-configs", "200000", "--batch", "256"], cwd=ROOT, env=ENV, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    time.sleep(25)  # past the imports: in the episodes
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        time.sleep(25)  # past the imports: in the episodes
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
     assert proc.returncode == 130, err[-2000:]
     assert err.strip().splitlines()[-1] == "interrupted" and "Traceback" not in err, err[-2000:]
 

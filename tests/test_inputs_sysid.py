@@ -12,9 +12,9 @@ import pytest
 from test_deploy import swing
 
 import np_throw.sysid.__main__ as sysid_cli
-from np_throw.sysid.config import SysidConfig
-from np_throw.sysid.dataset import check_tracking
+from np_throw.sysid.config import QualityConfig
 from np_throw.sysid.logs import read_log
+from np_throw.sysid.quality import check_tracking
 from np_throw.ur5e import file_sha256, write_trajectory
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "data" / "ur5e_real"  # the 13 real UR5e logs (read only)
@@ -79,7 +79,7 @@ def throws_csv(d: Path, rows: list[str] | None, name: str = "THROWS.csv") -> Pat
 def test_every_real_log_follows_its_commands() -> None:
     logs = [read_log(p) for p in sorted(REAL.glob("*.csv"))]
     assert len(logs) == 13
-    check_tracking(logs, SysidConfig())  # raises on a log that fails
+    check_tracking(logs, QualityConfig())  # raises on a log that fails
 
 
 @needs_real
@@ -93,7 +93,7 @@ def test_a_log_whose_joints_do_not_follow_their_commands_is_refused(
     line = refused([command, "--measured", str(tmp_path / "logs"), "--out", str(tmp_path / "out"), "--quiet", *QUICK],
                    capsys)
     assert str(bad) in line and good.name not in line
-    assert "q_meas_2 (elbow)" in line and "sysid.track_" in line
+    assert "q_meas_2 (elbow)" in line and "sysid.quality." in line
     if edit == "swap":
         assert "q_meas_1 (shoulder)" in line and "nearer (RMS) to q_cmd_2 (elbow)" in line
     else:

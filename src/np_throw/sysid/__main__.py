@@ -65,11 +65,12 @@ def parse_inject(items: list[str]) -> list[dict]:
     return out
 
 
-def _read_logs(paths: list[str], cfg: SysidRun) -> list[RobotLog]:
-    """The logs of ``paths`` (files, or directories of CSVs); says which directories held none,
-    refuses a log given twice (it would be both training and held-out data) and one whose
-    measured joints do not follow their commands (``dataset.check_tracking``)."""
-    from np_throw.sysid.dataset import check_tracking
+def _read_logs(paths: list[str], cfg: SysidRun) -> tuple[list[RobotLog], list[dict]]:
+    """The logs of ``paths`` (files, or directories of CSVs) through the quality check
+    (``np_throw.sysid.quality``: one line per affected log) and its report per log; says which
+    directories held none and refuses a log given twice (it would be both training and held-out
+    data) or one whose measured joints do not follow their commands."""
+    from np_throw.sysid.quality import check_logs
 
     files: list[Path] = []
     for p in paths:
@@ -92,9 +93,11 @@ def _read_logs(paths: list[str], cfg: SysidRun) -> list[RobotLog]:
             raise LogError(f"{f}: the same log as {seen[key]} (given twice, it would count as training and "
                            "held-out data)")
         seen[key] = f
-    logs = [read_log(f) for f in files]
-    check_tracking(logs, cfg.sysid)
-    return logs
+    logs, reports = check_logs([read_log(f, strict=False) for f in files], cfg.sysid.quality)
+    for r in reports:
+        if r.affected:
+            print(r.line())
+    return logs, [r.as_dict() for r in reports]
 
 
 def _inputs(args: argparse.Namespace, files: list[Path] | None = None) -> list[Path]:
@@ -152,8 +155,8 @@ def cmd_fit(args: argparse.Namespace, cfg: SysidRun) -> None:
     """The paper's stiffness / damping identification."""
     from np_throw.sysid.gains import fit_gains, identified_config
 
-    logs = _read_logs(args.measured, cfg)
-    out = _check_outputs(args, ["model.yaml", "fit.json"], _inputs(args, [Path(log.path) for log in logs]))
+    logs, checked = _read_logs(args.measured, cfg)
+    out = _check_outputs(args, ["model.yaml", "fit.json"], _inputs(args, [Path(r["file"]) for r in checked]))
     t0 = time.time()
     fit = fit_gains(logs, cfg, args.plan)
     out.mkdir(parents=True, exist_ok=True)
@@ -164,7 +167,8 @@ def cmd_fit(args: argparse.Namespace, cfg: SysidRun) -> None:
     result = {"stiffness": fit.stiffness, "damping": fit.damping, "joints": list(PLANAR_JOINTS),
               "stiffness_before": list(cfg.env.robot.stiffness), "damping_before": list(cfg.env.robot.damping),
               "gap_before": fit.gap_before.as_dict(), "gap_after": fit.gap_after.as_dict(),
-              "method": "batched random search then box-bounded Levenberg-Marquardt", "seconds": time.time() - t0}
+              "method": "batched random search then box-bounded Levenberg-Marquardt", "seconds": time.time() - t0,
+              "logs": checked}
     (out / "fit.json").write_text(json.dumps(result, indent=2))
     print(f"identified on {len(logs)} logs in {result['seconds']:.0f} s:")
     for j, name in enumerate(PLANAR_JOINTS):
@@ -179,13 +183,14 @@ def cmd_diagnose(args: argparse.Namespace, cfg: SysidRun) -> None:
     """Find, name and fix the missing arm effect."""
     from np_throw.sysid.diagnose import diagnose, summary_text, write_outputs
 
-    logs = _read_logs(args.measured, cfg)
+    logs, checked = _read_logs(args.measured, cfg)
     _check_outputs(args, ["report.json", "model.yaml", "fit_joints.png", "residuals.png", "actuator_model.npz"],
-                   _inputs(args, [Path(log.path) for log in logs]))
+                   _inputs(args, [Path(r["file"]) for r in checked]))
     t0 = time.time()
     d = diagnose(logs, cfg, progress=not args.quiet, plan=args.plan)
     rep = write_outputs(d, cfg, args.out)
     rep["seconds"] = time.time() - t0
+    rep["logs"] = checked
     (Path(args.out) / "report.json").write_text(json.dumps(rep, indent=2))
     print(summary_text(rep))
     print(f"{len(logs)} logs in {rep['seconds']:.0f} s; wrote {args.out}/report.json, model.yaml, "

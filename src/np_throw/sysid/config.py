@@ -67,6 +67,45 @@ class LearnedConfig:
 
 
 @dataclass
+class QualityConfig:
+    """The quality check of measured logs before any fit (``np_throw.sysid.quality``; the
+    figures in comments: the 13 real UR5e logs of docs/sysid.md)."""
+
+    glitch: float = 0.05  # rad: a sample whose measured position steps off the path of its measured
+    # velocities by more, into it and out of it, is a glitch (real logs: <= 0.011)
+    gap_factor: float = 2.5  # a sampling step longer than this x the median one is a gap (dropped samples)
+    max_gap: float = 0.25  # s: a gap up to this long is bridged; a longer one cuts the log
+    freeze_q: float = 1e-3  # rad: a measured joint that stays this close is frozen ...
+    freeze_qd: float = 0.01  # rad/s: ... with its measured velocity below this
+    stop_time: float = 0.2  # s: every joint frozen this long while ...
+    move_q: float = 0.02  # rad: ... the command moves this much is a protective or emergency stop
+    stop_margin: float = 0.1  # s: a stopped log is cut this long before the freeze (the robot brakes into it)
+    min_range: float = 0.1  # rad: a joint commanded over this must move (and follow its command)
+    max_dropped: float = 0.2  # a log with a larger fraction of its rows dropped is refused
+    min_duration: float = 0.5  # s: a log with less left is refused
+    offset_search: float = 0.3  # s: the command-to-measurement offset is searched within +-this
+    max_offset: float = 0.04  # s: a log whose offset differs from the set's median by more is realigned
+    # (real logs: all within 0.01 s of the median)
+    swap_margin: float = 0.1  # rad: a joint nearer (RMS) to another joint's command than to its own by more
+    # is a swapped column (real logs: <= 0.007; synthetic logs with the library's effects at their test
+    # ranges' ends: <= 0.014; any swap of two moving joints of the real logs: >= 0.44)
+    correlation: float = 0.5  # a joint commanded over min_range must correlate with its command this much
+    # (a sign flip, another log's data; real logs: >= 0.997; synthetic with large effects: >= 0.66)
+
+    def validate(self) -> QualityConfig:
+        """Raise ConfigError naming the first bad field; return self."""
+        check_finite(self, "sysid.quality")
+        for name in ("glitch", "max_gap", "freeze_q", "freeze_qd", "stop_time", "move_q", "min_range",
+                     "min_duration", "offset_search", "max_offset", "swap_margin"):
+            check(getattr(self, name) > 0, f"sysid.quality.{name}", f"must be > 0, got {getattr(self, name)}")
+        check(self.gap_factor > 1, "sysid.quality.gap_factor", f"must be > 1, got {self.gap_factor}")
+        check(self.stop_margin >= 0, "sysid.quality.stop_margin", f"must be >= 0, got {self.stop_margin}")
+        check(0 <= self.max_dropped < 1, "sysid.quality.max_dropped", f"must be in [0, 1), got {self.max_dropped}")
+        check(-1 <= self.correlation <= 1, "sysid.quality.correlation", f"must be in [-1, 1], got {self.correlation}")
+        return self
+
+
+@dataclass
 class SysidConfig:
     """Identification and diagnosis settings (``python -m np_throw.sysid``)."""
 
@@ -89,19 +128,11 @@ class SysidConfig:
     window: float = 0.4  # s, time windows of the "where" report
     gain_samples: int = 128  # fit: random (stiffness, damping) sets tried in parallel
     gain_factor: float = 3.0  # fit: search stiffness and damping within [1/f, f] x the start
-    # The plausibility of a measured log (fit and diagnose refuse a log that fails it, naming file and joints,
-    # ``dataset.check_tracking``): each joint's measured positions must follow its own command ...
-    track_swap_margin: float = 0.1  # rad: ... and not another joint's command closer (RMS) than its own by more
-    # than this (swapped columns; the 13 real logs: <= 0.007, synthetic logs with the library's effects at their
-    # test ranges' ends: <= 0.014, any swap of two moving joints in the real logs: >= 0.44)
-    track_correlation: float = 0.5  # ... and a joint commanded over at least track_min_range correlate with
-    # its command at least this much (a sign flip, another log's data; real logs: >= 0.997, synthetic logs with
-    # the library's effects at their test ranges' ends: >= 0.66)
-    track_min_range: float = 0.1  # rad
     seed: int = 0
     excite: ExciteConfig = field(default_factory=ExciteConfig)
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
     learned: LearnedConfig = field(default_factory=LearnedConfig)
+    quality: QualityConfig = field(default_factory=QualityConfig)
 
     def validate(self) -> SysidConfig:
         """Raise ConfigError naming the first bad field; return self."""
@@ -110,10 +141,6 @@ class SysidConfig:
             check(getattr(self, name) > 0, f"sysid.{name}", f"must be > 0, got {getattr(self, name)}")
         check(0 < self.holdout < 1, "sysid.holdout", f"must be in (0, 1), got {self.holdout}")
         check(self.gain_factor > 1, "sysid.gain_factor", f"must be > 1, got {self.gain_factor}")
-        check(-1 <= self.track_correlation <= 1, "sysid.track_correlation",
-              f"must be in [-1, 1], got {self.track_correlation}")
-        for name in ("track_swap_margin", "track_min_range"):
-            check(getattr(self, name) > 0, f"sysid.{name}", f"must be > 0, got {getattr(self, name)}")
         check(0 <= self.screen <= 1, "sysid.screen", f"must be in [0, 1], got {self.screen}")
         for name in ("max_rounds", "scan_points", "throw_scan_points", "max_iter", "gain_samples", "workers"):
             check(int(getattr(self, name)) >= 1, f"sysid.{name}", "must be >= 1")
@@ -132,6 +159,7 @@ class SysidConfig:
               "sysid.learned", "period, window and lr must be > 0, iterations >= 1, weight_decay >= 0")
         check(len(n.hidden) >= 1 and all(int(h) >= 1 for h in n.hidden), "sysid.learned.hidden",
               f"needs at least one layer width >= 1, got {n.hidden}")
+        self.quality.validate()
         return self
 
 

@@ -18,9 +18,8 @@ import numpy as np
 from np_throw.envs.effects import Effect
 from np_throw.planning.config import PlanConfig
 from np_throw.sysid.arm import ArmSim
-from np_throw.sysid.config import SysidConfig
 from np_throw.sysid.logs import LogError, RobotLog
-from np_throw.ur5e import N_UR, UR_HELD, UR_JOINTS, UR_PLANAR, WRIST_MAPS, joint_map, ur_to_planar
+from np_throw.ur5e import UR_HELD, UR_PLANAR, WRIST_MAPS, joint_map, ur_to_planar
 
 WRIST_TOLERANCE = 0.5  # rad: a logged wrist_2 this far from the map's is on the other side
 
@@ -55,41 +54,6 @@ def check_wrist(logs: list[RobotLog], plan: PlanConfig) -> None:
                else f"plan.ur_held=[0,{v:.4f},0] with the matching plan.ur_offset")
         raise LogError(f"{log.path}: wrist_2 is logged at {v:+.3f} rad but the joint map holds it at {held:+.3f} rad "
                        f"(plan.ur_held): the log's wrist is on the other side of wrist_1; run with {fix}")
-
-
-def _correlation(a: np.ndarray, b: np.ndarray) -> float:
-    """Pearson correlation of two series (0 when either is constant)."""
-    a, b = a - a.mean(), b - b.mean()
-    d = float(np.sqrt((a @ a) * (b @ b)))
-    return float(a @ b) / d if d > 0 else 0.0
-
-
-def check_tracking(logs: list[RobotLog], cfg: SysidConfig) -> None:
-    """Raise LogError naming the file and joints of the first log whose measured positions do not
-    follow their commands: a joint nearer (RMS) to another joint's command than to its own by more
-    than ``cfg.track_swap_margin`` (swapped columns), or a joint commanded over at least
-    ``cfg.track_min_range`` whose measured positions correlate with its command below
-    ``cfg.track_correlation`` (a column of the wrong sign, another motion's log). A fit on such a
-    log would identify the model of another arm."""
-    for log in logs:
-        gaps = np.sqrt(np.mean((log.q_meas[:, :, None] - log.q_cmd[:, None, :]) ** 2, axis=0))  # [meas j, cmd k]
-        bad = []
-        for j in range(N_UR):
-            others = np.where(np.arange(N_UR) == j, np.inf, gaps[j])
-            k = int(np.argmin(others))
-            nearer = gaps[j, j] - others[k]
-            moving = np.ptp(log.q_cmd[:, j]) >= cfg.track_min_range
-            r = _correlation(log.q_meas[:, j], log.q_cmd[:, j]) if moving else 1.0
-            if nearer > cfg.track_swap_margin or r < cfg.track_correlation:
-                what = [f"correlates {r:+.2f} with its command"] if moving else []
-                if nearer > cfg.track_swap_margin:
-                    what.append(f"is {nearer:.2f} rad nearer (RMS) to q_cmd_{k} ({UR_JOINTS[k]}) than to it")
-                bad.append(f"q_meas_{j} ({UR_JOINTS[j]}) {' and '.join(what)}")
-        if bad:
-            raise LogError(f"{log.path}: measured positions do not follow their commands: {'; '.join(bad)} "
-                           f"(sysid.track_correlation = {cfg.track_correlation:g}, sysid.track_swap_margin = "
-                           f"{cfg.track_swap_margin:g} rad): joints swapped, a column of the wrong sign or another "
-                           "motion's log?")
 
 
 @dataclass
