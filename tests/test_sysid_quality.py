@@ -132,3 +132,24 @@ def test_diagnose_names_the_same_effects_with_stops_and_glitches(tmp_path: Path)
     assert names["clean"] and names["clean"] == names["failures"], names
     gaps = {k: r["gap_after"]["pos_rms_rad"] for k, r in results.items()}
     assert abs(gaps["failures"] / gaps["clean"] - 1) < 0.1, gaps
+
+
+def test_diagnose_throws_drops_an_unmeasured_or_repeated_throw_and_says_so(tmp_path: Path) -> None:
+    import pandas as pd
+    from test_sysid import write_throw_set
+
+    from np_throw.sysid.logs import LogError
+    from np_throw.sysid.throws import read_throws
+
+    path = write_throw_set(tmp_path, 4, 6, [])
+    df = pd.read_csv(path)
+    df.loc[1, "crossing_x"] = float("nan")
+    df = pd.concat([df, df.iloc[[2]]], ignore_index=True)
+    df.to_csv(path, index=False)
+    with pytest.raises(LogError, match=r"THROWS.csv:3: crossing_x is not a finite number"):
+        read_throws(path)  # strict: the file as it is
+    checked: list[dict] = []
+    throws = read_throws(path, checked=checked)
+    assert len(throws) == 3 and [c["line"] for c in checked] == [2, 3, 4, 5, 6]
+    assert [c["action"] for c in checked] == ["kept", "dropped", "kept", "kept", "dropped"]
+    assert "not measured" in checked[1]["found"] and "the same throw as line 4" in checked[4]["found"]

@@ -201,12 +201,20 @@ def cmd_diagnose_throws(args: argparse.Namespace, cfg: SysidRun) -> None:
     """Find, name and fix the missing object effect."""
     from np_throw.sysid.throws import diagnose_throws, read_throws, throws_summary
 
-    rows = [t for path in args.measured for t in read_throws(path, args.plan, cfg.env)]
+    checked: list[dict] = []  # the quality check's entry per throw
+    rows = [t for path in args.measured for t in read_throws(path, args.plan, cfg.env, checked)]
+    dropped = [c for c in checked if c["action"] != "kept"]
+    for c in dropped:
+        print(f"{c['file']}:{c['line']}: {c['found']} -> {c['action']}")
+    if len(rows) < 2:
+        raise LogError(f"{len(rows)} usable throws in {args.measured} (need 2: one to fit, one to score)"
+                       + (f"; {len(dropped)} dropped" if dropped else ""))
     _check_outputs(args, ["report.json", "model.yaml", "throws.png"],
                    _inputs(args, [Path(p) for p in args.measured] + [Path(t.trajectory) for t in rows if t.trajectory]))
     t0 = time.time()
     rep = diagnose_throws(rows, cfg, args.out, progress=not args.quiet)
     rep["seconds"] = time.time() - t0
+    rep["logs"] = checked
     (Path(args.out) / "report.json").write_text(json.dumps(rep, indent=2))
     print(throws_summary(rep))
     print(f"{len(rows)} throws in {rep['seconds']:.0f} s; wrote {args.out}/report.json, model.yaml, throws.png")

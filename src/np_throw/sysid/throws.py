@@ -121,9 +121,18 @@ class Throw:
     trajectory: str = ""  # the file of the command trajectory (read_throws)
 
 
-def read_throws(path: str | Path, plan: PlanConfig | None = None, cfg: EnvConfig | None = None) -> list[Throw]:
+MEASURED = ("crossing_x",)  # the columns a throw's measurement fills (the others are inputs)
+
+
+def read_throws(path: str | Path, plan: PlanConfig | None = None, cfg: EnvConfig | None = None,
+                checked: list[dict] | None = None) -> list[Throw]:
     """THROWS.csv -> throws; errors name the file and line. With ``cfg``, each object field must
-    lie within its physical range under it (``config_limits``: the width within the tray's)."""
+    lie within its physical range under it (``config_limits``: the width within the tray's).
+    With a ``checked`` list, the quality check of the measurements: a throw whose measured
+    crossing is missing (not a finite number: the object was not seen) or that repeats an
+    earlier row is dropped instead of refusing the file, and every throw gets an entry appended
+    to ``checked`` (file, line, action ``kept`` or ``dropped``, what was found); the inputs
+    (trajectory, object, crossing height) are still checked strictly."""
     path = Path(path)
     limits = config_limits(cfg) if cfg is not None else {}
     try:
@@ -138,12 +147,23 @@ def read_throws(path: str | Path, plan: PlanConfig | None = None, cfg: EnvConfig
         raise LogError(f"{path}: throws file has a header but no rows (one row per executed throw)")
     plan = plan or PlanConfig()
     out = []
+    seen: dict[tuple, int] = {}
     for i, row in df.iterrows():
         line = int(i) + 2
+        dropped = ""
         for c in THROW_COLUMNS[1:]:
             v = pd.to_numeric(row[c], errors="coerce")
             if not np.isfinite(v):
-                raise LogError(f"{path}:{line}: {c} is not a finite number: {row[c]!r}")
+                if checked is None or c not in MEASURED:
+                    raise LogError(f"{path}:{line}: {c} is not a finite number: {row[c]!r}")
+                dropped = f"{c} = {row[c]!r} is not a finite number (the object was not measured)"
+        key = tuple(str(row[c]).strip() for c in THROW_COLUMNS)
+        if checked is not None and not dropped and key in seen:
+            dropped = f"the same throw as line {seen[key]} (a repeated row)"
+        seen.setdefault(key, line)
+        if dropped:
+            checked.append({"file": str(path), "line": line, "action": "dropped", "found": dropped})
+            continue
         for c in OBJECT_FIELDS:
             lo, hi = limits.get(c, (-np.inf, np.inf))
             v = float(row[c])
@@ -155,6 +175,8 @@ def read_throws(path: str | Path, plan: PlanConfig | None = None, cfg: EnvConfig
             traj = read_trajectory(traj_path)
         except (ValueError, FileNotFoundError) as err:
             raise LogError(f"{path}:{line}: trajectory {row['trajectory']!r}: {err}") from None
+        if checked is not None:
+            checked.append({"file": str(path), "line": line, "action": "kept", "found": ""})
         out.append(Throw(f"{path.stem}:{line}", traj.time - traj.time[0], ur_to_planar(traj.q, plan),
                          traj.qd[:, list(UR_PLANAR)], {f: float(row[f]) for f in OBJECT_FIELDS},
                          float(row["crossing_z"]), float(row["crossing_x"]), str(traj_path)))
