@@ -200,8 +200,9 @@ class ThrowSim:
         per = max(1, int(round(cfg.sim.switch_period / dt)))
         k = max(int(np.ceil(t.time[-1] / dt)) + 1 for t in throws)
         k = int(np.ceil(k / per) * per)
-        grid = np.arange(k) * dt
+        grid = (np.arange(k) + 1) * dt  # physics step i tracks the command at its end, as the env's substeps do
         refs = [hermite(t.time, t.q, t.qd, grid) for t in throws]
+        self.q0 = np.stack([t.q[0] for t in throws])  # the stream's first sample: the arm at rest there
         self.q_ref = np.stack([r[0] for r in refs])
         self.qd_ref = np.stack([r[1] for r in refs])
         self.z = np.array([t.crossing_z for t in throws])
@@ -222,7 +223,7 @@ class ThrowSim:
             eff.apply_sim(sim, np.repeat(np.broadcast_to(p, (num_sets, eff.size(3))), n, axis=0))
         objs = {f: np.tile([t.obj[f] for t in self.throws], num_sets) for f in OBJECT_FIELDS}
         sim.set_objects(ids, objs)
-        sim.reset(ids, np.tile(self.q_ref[:, 0], (num_sets, 1)))  # also clears the drag forces
+        sim.reset(ids, np.tile(self.q0, (num_sets, 1)))  # also clears the drag forces
         rec, _ = sim.step(np.tile(self.q_ref, (num_sets, 1, 1)), np.tile(self.qd_ref, (num_sets, 1, 1)))
         x = crossing_x(rec.obj_pos, rec.tray_contact, np.tile(self.z, num_sets))
         return x.reshape(num_sets, n)
