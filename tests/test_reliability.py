@@ -376,8 +376,9 @@ def test_evaluate_refuses_bad_checkpoints(tiny_run: Path, tmp_path: Path) -> Non
     torch.save(ck, other)
     with pytest.raises(CheckpointError, match="does not fit"):
         evaluate(other, num_configs=2, progress=False)
-    line = one_error_line(run("np_throw.evaluate", "--checkpoint", str(tiny_run / "latest.pt"), "--batch", "0"))
-    assert "--batch" in line
+    res = run("np_throw.evaluate", "--checkpoint", str(tiny_run / "latest.pt"), "--batch", "0")
+    assert res.returncode == 2 and "Traceback" not in res.stderr  # argparse's own error, before any work
+    assert "error: argument --batch: expected an integer in [1," in res.stderr
 
 
 def configs_csv(tmp_path: Path, **change: object) -> Path:

@@ -130,6 +130,10 @@ def test_diagnose_names_hidden_effect(setup, name: str) -> None:
     np.testing.assert_allclose(found, value, rtol=tol, err_msg=f"{name}: found {found}, hidden {value}")
     assert rep["gap_after"]["combined"] <= 0.5 * rep["gap_before"]["combined"]
     assert rep["where"]["joints"] and rep["where"]["windows"]
+    folds = rep["folds"]  # the name holds on every fold, each refitted without its own logs
+    assert folds["settled"] and folds["rounds"][0]["effect"] == name
+    assert folds["rounds"][0]["passes"] == folds["folds"] and folds["rounds"][0]["min"] >= cfg.sysid.min_improvement
+    assert sorted(i for f in folds["per_fold"] for i in f["logs"]) == sorted(log.name for log in logs)
 
 
 def test_what_ran_beside_the_last_round_is_redone_when_it_names_an_effect(setup) -> None:
@@ -165,6 +169,7 @@ def test_two_stacked_effects_are_found_in_two_rounds(setup) -> None:
     rep = report(diagnose(simulate_logs(streams, sim, cfg.sysid.synthetic, injected), cfg, progress=False))
     names = [e["effect"] for e in rep["effects"]]
     assert sorted(names) == ["delay", "viscous_friction"], names
+    assert [r["effect"] for r in rep["folds"]["rounds"]] == names and rep["folds"]["settled"]
     assert len(rep["rounds"]) >= 2 and rep["rounds"][0]["winner"] in names
     got = {e["effect"]: e["params"] for e in rep["effects"]}
     assert got["delay"]["delay"] == pytest.approx(delay[0], rel=0.1)
@@ -636,3 +641,13 @@ def test_learned_actuator_gradient_matches_autograd() -> None:
     for (gw, gb), (tw, tb) in zip(grads, tl, strict=True):
         np.testing.assert_allclose(gw, tw.grad.numpy(), rtol=1e-9, atol=1e-12 * np.abs(tw.grad.numpy()).max())
         np.testing.assert_allclose(gb, tb.grad.numpy(), rtol=1e-9, atol=1e-12 * np.abs(tb.grad.numpy()).max())
+
+
+def test_folds_split_by_trajectory() -> None:
+    from np_throw.sysid.folds import fold_indices
+
+    folds = fold_indices(13, 5, seed=0)
+    assert sorted(i for f in folds for i in f) == list(range(13)) and sorted(map(len, folds)) == [2, 2, 3, 3, 3]
+    assert fold_indices(13, 5, seed=1) != folds
+    with pytest.raises(ValueError, match="folds"):
+        fold_indices(3, 5, seed=0)

@@ -126,12 +126,14 @@ def test_diagnose_names_the_same_effects_with_stops_and_glitches(tmp_path: Path)
                                                       "glitch=5", "gap=6", "offset=8"])):
         measured = tmp_path / label
         defects.inject(REAL, measured, items)
-        sysid_cli.main(["diagnose", "--measured", str(measured), "--out", str(tmp_path / f"out_{label}"), "--quiet"])
+        sysid_cli.main(["diagnose", "--measured", str(measured), "--out", str(tmp_path / f"out_{label}"), "--quiet",
+                        "env.sim.timestep=0.001"])  # as docs/sysid.md runs it
         results[label] = json.loads((tmp_path / f"out_{label}" / "report.json").read_text())
     names = {k: [e["effect"] for e in r["effects"]] for k, r in results.items()}
     assert names["clean"] and names["clean"] == names["failures"], names
-    gaps = {k: r["gap_after"]["pos_rms_rad"] for k, r in results.items()}
-    assert abs(gaps["failures"] / gaps["clean"] - 1) < 0.1, gaps
+    for key in ("combined", "pos_rms_rad"):
+        gaps = {k: r["gap_after"][key] for k, r in results.items()}
+        assert abs(gaps["failures"] / gaps["clean"] - 1) < 0.1, (key, gaps)
 
 
 def test_diagnose_throws_drops_an_unmeasured_or_repeated_throw_and_says_so(tmp_path: Path) -> None:

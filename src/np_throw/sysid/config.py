@@ -128,6 +128,8 @@ class SysidConfig:
     window: float = 0.4  # s, time windows of the "where" report
     gain_samples: int = 128  # fit: random (stiffness, damping) sets tried in parallel
     gain_factor: float = 3.0  # fit: search stiffness and damping within [1/f, f] x the start
+    folds: int = 5  # the named effects are checked on this many folds by trajectory (folds.py); 0: not checked
+    fold_contenders: int = 1  # ... against this many of each round's strongest other candidates
     seed: int = 0
     excite: ExciteConfig = field(default_factory=ExciteConfig)
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
@@ -141,6 +143,8 @@ class SysidConfig:
             check(getattr(self, name) > 0, f"sysid.{name}", f"must be > 0, got {getattr(self, name)}")
         check(0 < self.holdout < 1, "sysid.holdout", f"must be in (0, 1), got {self.holdout}")
         check(self.gain_factor > 1, "sysid.gain_factor", f"must be > 1, got {self.gain_factor}")
+        check(self.folds == 0 or self.folds >= 2, "sysid.folds", f"must be 0 (off) or >= 2, got {self.folds}")
+        check(self.fold_contenders >= 0, "sysid.fold_contenders", f"must be >= 0, got {self.fold_contenders}")
         check(0 <= self.screen <= 1, "sysid.screen", f"must be in [0, 1], got {self.screen}")
         for name in ("max_rounds", "scan_points", "throw_scan_points", "max_iter", "gain_samples", "workers"):
             check(int(getattr(self, name)) >= 1, f"sysid.{name}", "must be >= 1")

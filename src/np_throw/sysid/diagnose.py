@@ -43,6 +43,7 @@ from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.config import SysidRun
 from np_throw.sysid.dataset import Dataset
 from np_throw.sysid.fitting import Gap, arm_residuals, fit_cost, fit_effect, gap, refit_frozen
+from np_throw.sysid.folds import fold_check, fold_lines
 from np_throw.sysid.learned import learn_actuator
 from np_throw.sysid.logs import RobotLog
 from np_throw.sysid.naming import Problem, Round, name_effects, named_lines
@@ -68,6 +69,7 @@ class Diagnosis:
     sparse: dict = field(default_factory=dict)  # sparse.propose on what the named effects still miss
     learned: LearnedActuator | None = None  # the learned actuator model, when it was kept
     learned_info: dict = field(default_factory=dict)  # learned.learn_actuator's report entry
+    folds: dict | None = None  # folds.fold_check's report (None: sysid.folds is 0)
 
 
 def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
@@ -129,11 +131,17 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
     # starts beside it, in a thread with its own simulator, on the model as it stands (the learned
     # actuator's training is one core's work; the round's rollouts leave cores idle in between),
     # and is redone if that round names an effect.
+    # The fold check of the named effects (folds.py) starts there too, for the same reason.
     ahead: list = []
     stop = threading.Event()
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        def before_last(found: EffectList) -> None:
-            ahead[:] = [found, pool.submit(finish, found, ArmSim(cfg.env), False, stop)]
+
+    def check(found: EffectList, rounds: list[Round]) -> dict | None:
+        return fold_check(ds, ArmSim(worker_env), base, rounds, found, sc) if sc.folds else None
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        def before_last(found: EffectList, done: list[Round]) -> None:
+            ahead[:] = [found, pool.submit(finish, found, ArmSim(cfg.env), False, stop),
+                        pool.submit(check, found, done)]
 
         try:
             rounds, found, found_ci = name_effects(problem, sc, len(PLANAR_JOINTS), progress, before_last)
@@ -142,15 +150,23 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
                 stop.set()  # what ran ahead is no longer wanted (or the rounds failed)
         if ahead and ahead[0] is found:
             qa_all, qda_all, sparse, net, g_net, info = ahead[1].result()
+            folds = ahead[2].result()
         else:
             qa_all, qda_all, sparse, net, g_net, info = finish(found, sim, progress)
-    gb, ga = rounds[0].gap_before, (g_net if net is not None else rounds[-1].gap_after)
+            folds = check(found, rounds)
+    last = len(rounds)  # the rounds whose effects stand: up to the first the folds do not confirm
+    if folds is not None and not folds["settled"]:
+        last = next(i for i, r in enumerate(folds["rounds"]) if not r["confirmed"])
+        found, found_ci = found[:last], found_ci[:last]
+        qa_all, qda_all, sparse, net, g_net, info = finish(found, sim, progress)
+    gb = rounds[0].gap_before
+    ga = g_net if net is not None else (rounds[last].gap_before if last < len(rounds) else rounds[-1].gap_after)
     _, qb_all, qdb_all = gap(ds, sim, base, sc)
     return Diagnosis(rounds, base, found, found_ci, [ds.logs[i].name for i in tr_idx],
                      [ds.logs[i].name for i in te_idx], where(ds, qb_all, qdb_all, sc),
                      where(ds, qa_all, qda_all, sc), gb, ga,
                      sims={"ds": ds, "before": (qb_all, qdb_all), "after": (qa_all, qda_all), "test": te_idx},
-                     sparse=sparse, learned=net, learned_info=info)
+                     sparse=sparse, learned=net, learned_info=info, folds=folds)
 
 
 def augmented_config(cfg: SysidRun, d: Diagnosis, actuator_model: str | Path | None = None) -> dict:
@@ -186,6 +202,7 @@ def report(d: Diagnosis) -> dict:
         "learned_actuator": d.learned_info,
         "train_logs": d.train,
         "heldout_logs": d.test,
+        "folds": d.folds,
     }
 
 
@@ -193,7 +210,8 @@ def summary_text(rep: dict) -> str:
     """A few lines for a human."""
     b, a = rep["gap_before"], rep["gap_after"]
     sparse = rep.get("sparse_regression", {}).get("summary")
-    lines = named_lines(rep) + ([f"sparse regression of what is left: {sparse}"] if sparse else [])
+    lines = named_lines(rep) + (fold_lines(rep["folds"]) if rep.get("folds") else [])
+    lines += [f"sparse regression of what is left: {sparse}"] if sparse else []
     la = rep.get("learned_actuator") or {}
     if la.get("trained"):
         lines.append(f"learned actuator model: held-out gap {100 * la['heldout_improvement']:.1f} % smaller "

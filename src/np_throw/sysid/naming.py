@@ -64,12 +64,12 @@ class Round:
 
 
 def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3, progress: bool = True,
-                 before_last: Callable[[EffectList], None] | None = None,
+                 before_last: Callable[[EffectList, list[Round]], None] | None = None,
                  ) -> tuple[list[Round], EffectList, list[np.ndarray]]:
     """Run the rounds; returns them, the named effects (final parameters) and their intervals.
-    ``before_last(found)`` is called as the last round the config allows starts, with the effects
-    named so far (the list returned if that round names nothing): what follows the rounds can
-    start beside it."""
+    ``before_last(found, rounds)`` is called as the last round the config allows starts, with the
+    effects named so far (the list returned if that round names nothing) and the rounds done: what
+    follows the rounds can start beside it."""
     found: EffectList = []
     found_ci: list[np.ndarray] = []
     rounds: list[Round] = []
@@ -109,7 +109,7 @@ def name_effects(problem: Problem, cfg: SysidConfig, n_joints: int = 3, progress
     try:
         for k in range(cfg.max_rounds):
             if before_last is not None and k == cfg.max_rounds - 1:
-                before_last(found)
+                before_last(found, list(rounds))
             g0 = problem.heldout(found)
             r0 = problem.train_rss(found)
             names_in = {e.name for e, _ in found}

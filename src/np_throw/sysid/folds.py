@@ -1,0 +1,133 @@
+"""The naming decision across folds: does each named effect hold on every part of the data, or
+only on the one held-out split that named it?
+
+The rounds (``naming.py``) name effects on one random split by trajectory. Here the logs are
+split again into ``sysid.folds`` folds by trajectory; for each fold the named model is refitted
+on the other folds (warm-started from the named parameters and refined to convergence, so the
+fold's own logs never enter its fit) and scored on the fold. Per round: the held-out
+improvement the round's effect adds on top of the earlier ones, per fold, and the same for the
+round's strongest other candidates (``sysid.fold_contenders``; fitted on the fold's training
+logs with the earlier effects held). An effect is confirmed when it passes the improvement
+threshold on most folds and its contenders do not beat it there (by more than
+``sysid.occam_margin``, as in the rounds); otherwise the report says which
+choice the data do not settle. Only the final models are refitted per fold, not every
+candidate: the rounds' screening is the expensive part and is done once.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from np_throw.envs.effects import EFFECTS
+from np_throw.sysid.arm import ArmSim, EffectList
+from np_throw.sysid.config import SysidConfig
+from np_throw.sysid.dataset import Dataset
+from np_throw.sysid.fitting import _bounds, arm_residuals, fit_effect, gap, levenberg_marquardt, split_columns
+from np_throw.sysid.naming import NEAR_MISS, Round
+
+
+def fold_indices(n: int, k: int, seed: int) -> list[list[int]]:
+    """``k`` folds of trajectory indices 0..n-1 (shuffled by ``seed``, sizes differing by at most one)."""
+    if not 2 <= k <= n:
+        raise ValueError(f"sysid.folds = {k}: needs 2 <= folds <= {n} logs")
+    order = np.random.default_rng(seed + 104729).permutation(n)
+    return [sorted(order[i::k].tolist()) for i in range(k)]
+
+
+def refit(train: Dataset, sim: ArmSim, base: EffectList, found: EffectList, cfg: SysidConfig) -> EffectList:
+    """``found`` refitted jointly on ``train`` from its own parameters (no scan)."""
+    if not found:
+        return []
+    free = [e for e, _ in found]
+    resid = arm_residuals(train, sim, base, cfg)
+    x0 = np.concatenate([np.asarray(p, dtype=float) for _, p in found])
+    bounds = [_bounds(e) for e in free]
+    lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
+    x, _, _ = levenberg_marquardt(lambda z: resid(free, z), x0, lo, hi, cfg.max_iter)
+    return [(e, p[0]) for e, p in split_columns(free, x)]
+
+
+def contenders(rnd: Round, winner: str, count: int, cfg: SysidConfig) -> dict[str, np.ndarray]:
+    """The round's strongest other candidates (significant or near misses, best first) with the
+    parameters the round fitted them to (where their fold fits start)."""
+    others = [r for r in sorted(rnd.ranking, key=lambda r: -r["heldout_improvement"]) if r["effect"] != winner
+              and r["heldout_improvement"] >= NEAR_MISS * cfg.min_improvement]
+    return {r["effect"]: EFFECTS[r["effect"]].from_dict(r["params"], 3) for r in others[:count]}
+
+
+def fold_check(ds: Dataset, sim: ArmSim, base: EffectList, rounds: list[Round], found: EffectList,
+               cfg: SysidConfig) -> dict[str, Any]:
+    """The per-fold report of the named effects (see the module docstring): ``report.json["folds"]``."""
+    folds = fold_indices(len(ds), min(cfg.folds, len(ds)), cfg.seed)  # a fold per log when there are fewer
+    named = [r.winner.effect.name for r in rounds if r.winner is not None]
+    rivals = {name: contenders(r, name, cfg.fold_contenders, cfg) for name, r in zip(named, rounds, strict=False)}
+    per_fold = []
+    for idx in folds:
+        test = ds.subset(idx)
+        train = ds.subset([i for i in range(len(ds)) if i not in idx])
+        fitted = refit(train, sim, base, found, cfg)
+        gaps = [gap(test, sim, base + fitted[:r], cfg)[0] for r in range(len(fitted) + 1)]
+        row: dict[str, Any] = {"logs": [ds.logs[i].name for i in idx],
+                               "gap_before": gaps[0].as_dict(), "gap_after": gaps[-1].as_dict(), "rounds": []}
+        resid = arm_residuals(train, sim, base, cfg)
+        for r, name in enumerate(named):
+            rel = _relative(gaps[r].combined, gaps[r + 1].combined)
+            other = {}
+            for c, prior in rivals[name].items():
+                f = fit_effect(resid, EFFECTS[c](), cfg, fitted[:r], joint=False, prior=prior)
+                g = gap(test, sim, base + fitted[:r] + [(f.effect, f.params)], cfg)[0]
+                other[c] = _relative(gaps[r].combined, g.combined)
+            row["rounds"].append({"effect": name, "improvement": rel, "contenders": other})
+        per_fold.append(row)
+    report: dict[str, Any] = {"folds": len(folds), "seed": cfg.seed, "per_fold": per_fold, "rounds": []}
+    settled = True
+    for r, name in enumerate(named):
+        imp = np.array([f["rounds"][r]["improvement"] for f in per_fold])
+        passes = int((imp >= cfg.min_improvement).sum())
+        # as in the rounds, a contender that fits a fold only within occam_margin better does not beat the
+        # named effect (a more flexible candidate that contains it always fits a hair better)
+        beaten = {c: int(sum(_gap_ratio(f["rounds"][r]["contenders"][c]) * (1 + cfg.occam_margin)
+                             < _gap_ratio(f["rounds"][r]["improvement"]) for f in per_fold)) for c in rivals[name]}
+        wins = len(per_fold) - max(beaten.values(), default=0)
+        ok = passes > len(per_fold) / 2 and wins > len(per_fold) / 2
+        settled = settled and ok
+        note = (f"{name}: passes on {passes} of {len(per_fold)} folds"
+                + "".join(f"; {c} does better on {b}" for c, b in beaten.items() if b))
+        report["rounds"].append({"effect": name, "improvement_per_fold": imp.round(4).tolist(),
+                                 "median": float(np.median(imp)), "min": float(imp.min()), "max": float(imp.max()),
+                                 "passes": passes, "contenders_better_on": beaten, "confirmed": bool(ok),
+                                 "folds_disagree": bool(passes not in (0, len(per_fold)) or any(beaten.values())),
+                                 "note": note})
+    pos = np.array([_relative(f["gap_before"]["pos_rms_rad"], f["gap_after"]["pos_rms_rad"]) for f in per_fold])
+    report["named_model"] = {"effects": named, "pos_gap_reduction_per_fold": pos.round(4).tolist(),
+                             "pos_gap_reduction_median": float(np.median(pos)),
+                             "pos_gap_reduction_range": [float(pos.min()), float(pos.max())]}
+    report["settled"] = bool(settled)
+    return report
+
+
+def fold_lines(rep: dict[str, Any]) -> list[str]:
+    """Summary lines of ``report.json["folds"]``."""
+    k = rep["folds"]
+    lines = []
+    for r in rep["rounds"]:
+        verdict = "confirmed" if r["confirmed"] else "NOT settled by the data"
+        lines.append(f"folds ({k}): {r['note']}; held-out improvement median {100 * r['median']:.1f} % "
+                     f"(range {100 * r['min']:.1f} to {100 * r['max']:.1f} %): {verdict}")
+    m = rep["named_model"]
+    if m["effects"]:
+        lines.append(f"folds ({k}): the named effects shrink the held-out position gap by "
+                     f"{100 * m['pos_gap_reduction_median']:.0f} % (median; range "
+                     f"{100 * m['pos_gap_reduction_range'][0]:.0f} to {100 * m['pos_gap_reduction_range'][1]:.0f} %)")
+    return lines
+
+
+def _gap_ratio(improvement: float) -> float:
+    """The gap left, as a fraction of the gap before, of a held-out improvement."""
+    return 1.0 - improvement
+
+
+def _relative(before: float, after: float) -> float:
+    return 1.0 - after / before if before > 0 else 0.0
