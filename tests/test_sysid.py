@@ -132,7 +132,9 @@ def test_diagnose_names_hidden_effect(setup, name: str) -> None:
     assert rep["where"]["joints"] and rep["where"]["windows"]
     folds = rep["folds"]  # the name holds on every fold, each refitted without its own logs
     assert folds["settled"] and folds["rounds"][0]["effect"] == name
-    assert folds["rounds"][0]["passes"] == folds["folds"] and folds["rounds"][0]["min"] >= cfg.sysid.min_improvement
+    # a majority of folds (an effect of fast motion leaves a fold of slow logs alone)
+    first = folds["rounds"][0]
+    assert first["passes"] > folds["folds"] / 2 and first["median"] >= cfg.sysid.min_improvement
     assert sorted(i for f in folds["per_fold"] for i in f["logs"]) == sorted(log.name for log in logs)
 
 

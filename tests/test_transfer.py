@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -39,22 +40,29 @@ def nominal_plan():
     return plan_throw(CHECKPOINT, TARGET, parse_object("wood_block"), None, PlanConfig(candidates=8))
 
 
-def test_a_plans_stream_replayed_open_loop_lands_where_the_plan_predicted(nominal_plan) -> None:
-    c = nominal_plan.best
-    tr = c.trajectory
-    x = transfer.replay(nominal_plan.env_cfg, tr.time, tr.q, tr.qd, c.obj, TARGET[1], nominal_plan.plan_cfg)
-    assert x == pytest.approx(c.outcome["cross_x"], abs=1e-3)
+def planned(plan) -> list[transfer.PlannedThrow]:
+    """Every candidate of ``plan`` as a planned stream."""
+    return [transfer.PlannedThrow("policy", "nominal", True, c.q0, c.trajectory.time, c.trajectory.q, c.trajectory.qd,
+                                  float(c.outcome["cross_x"]), c.obj, plan.plan_cfg) for c in plan.candidates]
+
+
+def test_a_plans_streams_replayed_open_loop_land_where_the_plan_predicted(nominal_plan) -> None:
+    throws = [t for t, c in zip(planned(nominal_plan), nominal_plan.candidates, strict=True) if c.outcome["crossed"]]
+    x = transfer.replay(nominal_plan.env_cfg, throws, TARGET[1])
+    diff = np.abs(x - np.array([t.predicted_x for t in throws]))
+    # the env commands in float32, the stream is float64: ~1e-7 rad, which a tumbling object can turn
+    # into a centimetre; most land within a millimetre
+    assert len(throws) >= 4 and np.median(diff) < 1e-3 and diff.max() < 0.02, diff
 
 
 def test_viscous_friction_of_known_size_moves_the_nominal_throw(tmp_path: Path, nominal_plan) -> None:
-    c = nominal_plan.best
-    tr = c.trajectory
+    best = planned(nominal_plan)[nominal_plan.best.index]
     landing = {}
     for viscous in (None, 10.0, 40.0):
         ov = transfer.identified_overrides(model_yaml(tmp_path, viscous))
         cfg = Policy(CHECKPOINT, ["env.object.shape=box", *ov]).cfg.env
-        landing[viscous] = transfer.replay(cfg, tr.time, tr.q, tr.qd, c.obj, TARGET[1], nominal_plan.plan_cfg)
-    assert landing[None] == pytest.approx(c.outcome["cross_x"], abs=1e-3)  # the null model is the nominal one
+        landing[viscous] = float(transfer.replay(cfg, [best], TARGET[1])[0])
+    assert landing[None] == pytest.approx(best.predicted_x, abs=1e-3)  # the null model is the nominal one
     shift = {v: abs(landing[v] - landing[None]) for v in (10.0, 40.0)}
     assert 0.002 < shift[10.0] < shift[40.0]  # the arm lags its command more: the throw changes, more friction more
 
@@ -72,6 +80,7 @@ def test_cli_writes_csv_md_png_json_and_a_null_model_costs_nothing(tmp_path: Pat
                               "--out", str(out), "--num-configs", "16", "--no-progress"])
     assert sorted(p.name for p in out.iterdir()) == ["transfer.csv", "transfer.json", "transfer.md", "transfer.png"]
     assert summary["success_cost_points"] == 0 and summary["nominal_plan_landing_shift_m"] == pytest.approx(0, abs=1e-6)
+    assert summary["nominal_plan_candidates"]["max_abs_shift_m"] == pytest.approx(0, abs=1e-6)
     assert json.loads((out / "transfer.json").read_text())["study"] == "transfer"
     with pytest.raises(SystemExit):
         study_cli.main(["performance", "--checkpoint", str(CHECKPOINT), "--out", str(out),

@@ -93,14 +93,15 @@ def main(argv: list[str] | None = None) -> dict:
 
 def run_transfer(args: argparse.Namespace, n: int, t0: float) -> dict:
     """The transfer study (np_throw.study.transfer): evaluation, planned throws, outputs."""
-    model_ov = transfer.identified_overrides(args.model)
+    models = {"nominal": transfer.nominal_overrides(args.checkpoint[0]),
+              "identified": transfer.identified_overrides(args.model)}
     policies = {"policy": args.checkpoint[0], **({"fine-tuned": args.finetuned} if args.finetuned else {})}
     target = (float(args.target[0]), float(args.target[1]))
-    ev = transfer.evaluation(policies, model_ov, n, args.seeds, args.batch, not args.no_progress, args.overrides)
-    throws = transfer.planned_throws(policies, model_ov, target, args.object, args.overrides)
+    ev = transfer.evaluation(policies, models, n, args.seeds, args.batch, not args.no_progress, args.overrides)
+    throws, cands = transfer.planned_throws(policies, models, target, args.object, args.overrides)
     pl = transfer.plan_rows(throws, target)
     fig = transfer.figure(ev, pl, throws, target)
-    text, summary = transfer.text(ev, pl, target, args.object)
+    text, summary = transfer.text(ev, pl, cands, target, args.object)
     wall = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)
     pd.concat([ev, pl], ignore_index=True).to_csv(args.out / "transfer.csv", index=False)

@@ -38,8 +38,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from np_throw.config import ConfigError, read_yaml  # noqa: E402
+from np_throw.config import ConfigError, read_yaml, to_dict  # noqa: E402
 from np_throw.envs.config import OBJECT_FIELDS, EnvConfig, load_env_config  # noqa: E402
+from np_throw.rollout import Policy  # noqa: E402
 from np_throw.study.cells import Cell, markdown_table, run_cells  # noqa: E402
 from np_throw.ur5e import UR_PLANAR, ur_to_planar  # noqa: E402
 
@@ -47,10 +48,24 @@ MODEL_OBJECT_KEYS = ("mu_s_scale", "mu_k_scale", "restitution", "drag")  # the o
 MODELS = ("nominal", "identified")
 
 
+def model_overrides(env: dict[str, Any]) -> list[str]:
+    """The ``env.*`` overrides that put the model of the env section ``env`` into any policy's
+    config: its whole ``robot`` and its object corrections (nothing of the task or the ranges)."""
+    out = [f"env.robot={json.dumps(env['robot'])}"]
+    obj = env.get("object") or {}
+    out += [f"env.object.{k}={json.dumps(obj[k])}" for k in MODEL_OBJECT_KEYS if k in obj]
+    return out
+
+
+def nominal_overrides(checkpoint: str | Path) -> list[str]:
+    """The model a policy was trained on (its checkpoint's), as overrides for any other policy:
+    a policy fine-tuned under the identified model is evaluated under the nominal one with these."""
+    return model_overrides(to_dict(Policy(checkpoint).cfg.env))
+
+
 def identified_overrides(model: str | Path) -> list[str]:
-    """The ``env.*`` overrides that put ``model`` (a ``model.yaml``) into a policy's config: its
-    whole ``env.robot`` and its object corrections; a relative ``actuator_model`` path is taken
-    from the model file's directory when it is not found from here."""
+    """The model of ``model`` (a ``model.yaml``) as overrides (``model_overrides``); a relative
+    ``actuator_model`` path is taken from the model file's directory when not found from here."""
     path = Path(model)
     data = read_yaml(path)
     env = data.get("env") or {}
@@ -59,19 +74,17 @@ def identified_overrides(model: str | Path) -> list[str]:
         raise ConfigError(f"{path}: no env.robot section (expected a model.yaml written by sysid diagnose)")
     net = robot.get("actuator_model")
     if net and not Path(net).is_absolute() and not Path(net).is_file() and (path.parent / Path(net).name).is_file():
-        robot = {**robot, "actuator_model": str(path.parent / Path(net).name)}
-    out = [f"env.robot={json.dumps(robot)}"]
-    obj = env.get("object") or {}
-    out += [f"env.object.{k}={json.dumps(obj[k])}" for k in MODEL_OBJECT_KEYS if k in obj]
+        env = {**env, "robot": {**robot, "actuator_model": str(path.parent / Path(net).name)}}
+    out = model_overrides(env)
     load_env_config(None, out)  # refuse a model that does not make a valid env now, not after the evaluation
     return out
 
 
-def evaluation(policies: dict[str, Path], model_ov: list[str], n: int, seeds: list[int], batch: int,
+def evaluation(policies: dict[str, Path], models: dict[str, list[str]], n: int, seeds: list[int], batch: int,
                progress: bool, overrides: list[str] | None = None) -> pd.DataFrame:
-    """Part 1: one row per policy and model: episodes, success (%), mean and median landing error
-    (``overrides``: ``env.*`` for both models)."""
-    cells = [Cell("nominal", []), Cell("identified", model_ov)]
+    """Part 1: one row per policy and model (``models``: name -> its overrides, ``MODELS``):
+    episodes, success (%), mean and median landing error (``overrides``: ``env.*`` for all)."""
+    cells = [Cell(m, models[m]) for m in MODELS]
     rows = []
     for label, ck in policies.items():
         df = run_cells(ck, cells, n, seeds, batch, overrides, progress=progress)
@@ -101,26 +114,31 @@ class PlannedThrow:
     replayed_x: dict[str, float] = field(default_factory=dict)  # the stream replayed open loop on each model
 
 
-def replay(cfg: EnvConfig, time: np.ndarray, q: np.ndarray, qd: np.ndarray, obj: np.ndarray, z: float,
-           plan: Any) -> float:
-    """The crossing x of the target height ``z`` (the task's crossing elevation: at least half the
-    object's diagonal) when the UR stream (time, q, qd) is played open loop on the model ``cfg``
-    with the object ``obj`` (mass, width, height, mu_s, mu_k) resting on the tray."""
+def replay(cfg: EnvConfig, throws: list[PlannedThrow], z: float) -> np.ndarray:
+    """The crossing x [n] of the target height ``z`` (the task's crossing elevation: at least
+    half the object's diagonal) when each planned UR stream is played open loop on the model
+    ``cfg`` with its object resting on the tray, all side by side."""
     from np_throw.sysid.throws import Throw, ThrowSim
 
-    fields = dict(zip(OBJECT_FIELDS, map(float, obj), strict=True))
-    z_c = max(z, math.hypot(fields["width"], fields["height"]) / 2)
-    throw = Throw("plan", time - time[0], ur_to_planar(q, plan), qd[:, list(UR_PLANAR)], fields, z_c, math.nan)
-    return float(ThrowSim(cfg, [throw]).crossing([], 1)[0, 0])
+    rows = []
+    for t in throws:
+        fields = dict(zip(OBJECT_FIELDS, map(float, t.obj), strict=True))
+        z_c = max(z, math.hypot(fields["width"], fields["height"]) / 2)
+        rows.append(Throw("plan", t.time - t.time[0], ur_to_planar(t.q, t.plan_cfg), t.qd[:, list(UR_PLANAR)],
+                          fields, z_c, math.nan))
+    return ThrowSim(cfg, rows).crossing([], 1)[0]
 
 
-def planned_throws(policies: dict[str, Path], model_ov: list[str], target: tuple[float, float], obj_name: str,
-                   overrides: list[str] | None = None) -> list[PlannedThrow]:
+def planned_throws(policies: dict[str, Path], models: dict[str, list[str]], target: tuple[float, float],
+                   obj_name: str, overrides: list[str] | None = None) -> tuple[list[PlannedThrow], dict[str, Any]]:
     """Part 2: every policy plans on each model from the same candidate starts (the planner's
     defaults and seed; ``overrides``: ``env.*`` for both), each choosing by its own model's
     prediction, and each chosen stream is replayed on both models. (A policy observes its own
     command, not the arm, so on another model it sends the same stream from the same start:
-    planning on the identified model changes the throw only by choosing another start.)"""
+    planning on the identified model changes the throw only by choosing another start.) Also
+    returns how every candidate of the first plan (the first policy on the nominal model) that
+    the nominal model predicts to succeed lands when the identified robot plays it, against the
+    nominal model playing it."""
     from np_throw.planning.config import PlanConfig
     from np_throw.planning.objects import parse_object
     from np_throw.planning.plan import plan_throw
@@ -130,9 +148,11 @@ def planned_throws(policies: dict[str, Path], model_ov: list[str], target: tuple
     env_ov = list(overrides or [])
     out = []
     envs: dict[str, EnvConfig] = {}
+    first = None
     for label, ck in policies.items():
         for model in MODELS:
-            res = plan_throw(ck, target, obj, None, plan, env_ov + (model_ov if model == "identified" else []))
+            res = plan_throw(ck, target, obj, None, plan, env_ov + models[model])
+            first = first or res
             envs.setdefault(model, res.env_cfg)
             c = res.best
             p = c.predicted(res.plan_cfg)
@@ -140,8 +160,21 @@ def planned_throws(policies: dict[str, Path], model_ov: list[str], target: tuple
                                     c.trajectory.qd, math.nan if p["crossing_x_m"] is None else p["crossing_x_m"],
                                     c.obj, res.plan_cfg))
     for t in out:  # once both models' configs are known
-        t.replayed_x = {m: replay(envs[m], t.time, t.q, t.qd, t.obj, target[1], t.plan_cfg) for m in MODELS}
-    return out
+        t.replayed_x = {m: float(replay(envs[m], [t], target[1])[0]) for m in MODELS}
+    ok = [PlannedThrow("", "nominal", True, c.q0, c.trajectory.time, c.trajectory.q, c.trajectory.qd,
+                       float(c.outcome["cross_x"]), c.obj, first.plan_cfg) for c in first.candidates if c.success]
+    # both open-loop replays of the same streams: the shift is the model's alone (the env's own
+    # float32 command differs from the float64 stream by ~1e-7 rad, which a tumbling object can turn
+    # into centimetres of its predicted landing)
+    x_nom, x = (replay(envs[m], ok, target[1]) if ok else np.zeros(0) for m in MODELS)
+    shift = x - x_nom
+    radius = first.env_cfg.task.success_radius
+    cands = {"candidates": len(first.candidates), "predicted_success": len(ok),
+             "median_abs_shift_m": float(np.median(np.abs(shift))) if ok else math.nan,
+             "max_abs_shift_m": float(np.abs(shift).max()) if ok else math.nan,
+             "within_success_radius_on_identified": int((np.abs(x - target[0]) <= radius).sum()),
+             "success_radius_m": radius}
+    return out, cands
 
 
 def plan_rows(throws: list[PlannedThrow], target: tuple[float, float]) -> pd.DataFrame:
@@ -190,7 +223,8 @@ def figure(ev: pd.DataFrame, pl: pd.DataFrame, throws: list[PlannedThrow], targe
     return fig
 
 
-def text(ev: pd.DataFrame, pl: pd.DataFrame, target: tuple[float, float], obj: str) -> tuple[str, dict[str, Any]]:
+def text(ev: pd.DataFrame, pl: pd.DataFrame, cands: dict[str, Any], target: tuple[float, float],
+         obj: str) -> tuple[str, dict[str, Any]]:
     """The markdown and the summary numbers (success cost, recovered share, landing shift)."""
     s = ev.set_index(["policy", "model"])["success_rate"]
     first = ev["policy"].iloc[0]
@@ -212,12 +246,17 @@ def text(ev: pd.DataFrame, pl: pd.DataFrame, target: tuple[float, float], obj: s
     shift = float(p0["replayed_identified_x_m"] - p0["replayed_nominal_x_m"])
     summary.update(nominal_plan_predicted_x_m=float(p0["predicted_x_m"]),
                    nominal_plan_on_identified_x_m=float(p0["replayed_identified_x_m"]),
-                   nominal_plan_landing_shift_m=round(shift, 4))
+                   nominal_plan_landing_shift_m=round(shift, 4), nominal_plan_candidates=cands)
     lines += ["", f"## A planned throw: `{obj}` to r = {target[0]} m, z = {target[1]} m", "",
               markdown_table(pl.drop(columns=["part"])), "",
               f"Planned on the nominal model, the stream lands {100 * shift:+.1f} cm from where the nominal model "
               f"puts it when the identified robot plays it ({p0['replayed_identified_x_m']:.3f} m against "
-              f"{p0['replayed_nominal_x_m']:.3f} m; target {target[0]} m)."]
+              f"{p0['replayed_nominal_x_m']:.3f} m; target {target[0]} m). Over all "
+              f"{cands['predicted_success']} of its {cands['candidates']} candidates that the nominal model predicts "
+              f"to succeed, the identified robot moves the landing by {100 * cands['median_abs_shift_m']:.1f} cm "
+              f"(median; up to {100 * cands['max_abs_shift_m']:.1f} cm), and "
+              f"{cands['within_success_radius_on_identified']} still land within the success radius "
+              f"({cands['success_radius_m']} m)."]
     for r in pl.iloc[1:].itertuples():
         miss = 100 * (r.replayed_identified_x_m - target[0])
         lines.append(f"- {r.policy}, planned on the {r.model} model: lands {miss:+.1f} cm from the target on the "
