@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from test_reliability import one_error_line
 
 from np_throw.checkpoint import SHIPPED_POLICY
 from np_throw.cli import run_main
@@ -27,15 +28,6 @@ ENV = {**os.environ, **MALLOC_ENV}
 def run(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout,
                           env=ENV)
-
-
-def one_error_line(res: subprocess.CompletedProcess) -> str:
-    """The command failed as bad input: exit 2, one ``error:`` line and no traceback."""
-    assert res.returncode == 2, (res.returncode, res.stderr[-2000:])
-    assert "Traceback" not in res.stderr, res.stderr[-2000:]
-    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("error:")]
-    assert len(lines) == 1, res.stderr
-    return lines[0]
 
 
 def in_process(main, argv: list[str], capsys: pytest.CaptureFixture) -> tuple[int, str]:
