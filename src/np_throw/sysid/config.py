@@ -130,6 +130,8 @@ class SysidConfig:
     gain_factor: float = 3.0  # fit: search stiffness and damping within [1/f, f] x the start
     folds: int = 5  # the named effects are checked on this many folds by trajectory (folds.py); 0: not checked
     fold_contenders: int = 1  # ... against this many of each round's strongest other candidates
+    fold_max_iter: int = 10  # least-squares iterations of a fold's refit (it starts at the named values) ...
+    fold_rel_tol: float = 1e-3  # ... which stops once an iteration gains less than this fraction
     seed: int = 0
     excite: ExciteConfig = field(default_factory=ExciteConfig)
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)
@@ -145,6 +147,8 @@ class SysidConfig:
         check(self.gain_factor > 1, "sysid.gain_factor", f"must be > 1, got {self.gain_factor}")
         check(self.folds == 0 or self.folds >= 2, "sysid.folds", f"must be 0 (off) or >= 2, got {self.folds}")
         check(self.fold_contenders >= 0, "sysid.fold_contenders", f"must be >= 0, got {self.fold_contenders}")
+        check(self.fold_max_iter >= 1 and 0 < self.fold_rel_tol < 1, "sysid.fold_max_iter",
+              "fold_max_iter must be >= 1 and fold_rel_tol in (0, 1)")
         check(0 <= self.screen <= 1, "sysid.screen", f"must be in [0, 1], got {self.screen}")
         for name in ("max_rounds", "scan_points", "throw_scan_points", "max_iter", "gain_samples", "workers"):
             check(int(getattr(self, name)) >= 1, f"sysid.{name}", "must be >= 1")

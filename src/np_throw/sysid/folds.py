@@ -3,19 +3,20 @@ only on the one held-out split that named it?
 
 The rounds (``naming.py``) name effects on one random split by trajectory. Here the logs are
 split again into ``sysid.folds`` folds by trajectory; for each fold the named model is refitted
-on the other folds (warm-started from the named parameters and refined to convergence, so the
-fold's own logs never enter its fit) and scored on the fold. Per round: the held-out
-improvement the round's effect adds on top of the earlier ones, per fold, and the same for the
-round's strongest other candidates (``sysid.fold_contenders``; fitted on the fold's training
-logs with the earlier effects held). An effect is confirmed when it passes the improvement
-threshold on most folds and its contenders do not beat it there (by more than
-``sysid.occam_margin``, as in the rounds); otherwise the report says which
-choice the data do not settle. Only the final models are refitted per fold, not every
-candidate: the rounds' screening is the expensive part and is done once.
+on the other folds (warm-started from the named parameters, so the fold's own logs never enter
+its fit; refined until an iteration gains less than ``sysid.fold_rel_tol``) and scored on the
+fold. Per round: the held-out improvement the round's effect adds on top of the earlier ones,
+per fold, and the same for the round's strongest other candidates (``sysid.fold_contenders``;
+fitted on the fold's training logs with the earlier effects held, from their round's fit). An
+effect is confirmed when it passes the improvement threshold on most folds and its contenders
+do not beat it there (by more than ``sysid.occam_margin``, as in the rounds); otherwise the
+report says which choice the data do not settle. Only the final models are refitted per fold,
+not every candidate: the rounds' screening is the expensive part and is done once.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -45,7 +46,8 @@ def refit(train: Dataset, sim: ArmSim, base: EffectList, found: EffectList, cfg:
     x0 = np.concatenate([np.asarray(p, dtype=float) for _, p in found])
     bounds = [_bounds(e) for e in free]
     lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
-    x, _, _ = levenberg_marquardt(lambda z: resid(free, z), x0, lo, hi, cfg.max_iter)
+    x, _, _ = levenberg_marquardt(lambda z: resid(free, z), x0, lo, hi, cfg.fold_max_iter,
+                                  rel_tol=cfg.fold_rel_tol)
     return [(e, p[0]) for e, p in split_columns(free, x)]
 
 
@@ -72,11 +74,12 @@ def fold_check(ds: Dataset, sim: ArmSim, base: EffectList, rounds: list[Round], 
         row: dict[str, Any] = {"logs": [ds.logs[i].name for i in idx],
                                "gap_before": gaps[0].as_dict(), "gap_after": gaps[-1].as_dict(), "rounds": []}
         resid = arm_residuals(train, sim, base, cfg)
+        quick = replace(cfg, scan_points=1, max_iter=cfg.fold_max_iter)  # a contender starts at its round's fit
         for r, name in enumerate(named):
             rel = _relative(gaps[r].combined, gaps[r + 1].combined)
             other = {}
             for c, prior in rivals[name].items():
-                f = fit_effect(resid, EFFECTS[c](), cfg, fitted[:r], joint=False, prior=prior)
+                f = fit_effect(resid, EFFECTS[c](), quick, fitted[:r], joint=False, prior=prior)
                 g = gap(test, sim, base + fitted[:r] + [(f.effect, f.params)], cfg)[0]
                 other[c] = _relative(gaps[r].combined, g.combined)
             row["rounds"].append({"effect": name, "improvement": rel, "contenders": other})
