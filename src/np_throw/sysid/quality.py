@@ -175,6 +175,7 @@ def _gaps(log: RobotLog, rep: LogReport, cfg: QualityConfig) -> tuple[RobotLog, 
                  _line(log, k + 1))
     if not long.any():
         return log, gap
+    rep.action = "cut"
     edges = np.concatenate([[0], np.nonzero(long)[0] + 1, [len(log.time)]])
     spans = [(edges[i], edges[i + 1]) for i in range(len(edges) - 1)]
     a, b = max(spans, key=lambda s: log.time[s[1] - 1] - log.time[s[0]])
@@ -203,6 +204,7 @@ def _stop(log: RobotLog, rep: LogReport, cfg: QualityConfig) -> RobotLog:
         rep.note("stop", t[a], f"protective stop: measured joints frozen for {t[b] - t[a]:.2f} s while the command "
                                f"moves ({UR_JOINTS[j]} by {moved[j]:.2f} rad), cut", _line(log, a),
                  frozen_s=round(float(t[b] - t[a]), 4))
+        rep.action = "cut"
         return _take(log, t < cut)
     return log
 
@@ -265,7 +267,7 @@ def inspect_log(log: RobotLog, cfg: QualityConfig) -> tuple[RobotLog | None, Log
         glitch = _glitches(log, rep, gap[:max(0, len(log.time) - 1)], cfg)
         log = _take(log, ~glitch)
     dropped = rep.rows - len(log.time)
-    cut = any(f["what"] in ("stop", "gap") and f["detail"].endswith("cut") for f in rep.found)
+    cut = rep.action == "cut"  # set by a long gap or a stop
     if len(log.time) < 3 or _distance(log) < cfg.min_duration:
         refuse = f"{_distance(log):.2f} s left, quality.min_duration is {cfg.min_duration:g} s"
     elif not cut and dropped > cfg.max_dropped * rep.rows:
@@ -273,7 +275,6 @@ def inspect_log(log: RobotLog, cfg: QualityConfig) -> tuple[RobotLog | None, Log
     if refuse:
         rep.action, rep.why = "refused", refuse
         return None, rep
-    rep.action = "cut" if cut else "kept"
     rep.rows_kept, rep.kept_s = len(log.time), [float(log.time[0]), float(log.time[-1])]
     rep.offset_s = time_offset(log, cfg)
     return log, rep
