@@ -155,3 +155,10 @@ def test_diagnose_throws_drops_an_unmeasured_or_repeated_throw_and_says_so(tmp_p
     assert len(throws) == 3 and [c["line"] for c in checked] == [2, 3, 4, 5, 6]
     assert [c["action"] for c in checked] == ["kept", "dropped", "kept", "kept", "dropped"]
     assert "not measured" in checked[1]["found"] and "the same throw as line 4" in checked[4]["found"]
+
+
+def test_a_log_that_stops_at_its_start_is_refused_with_nothing_left() -> None:
+    log = real(2)
+    clean, rep = inspect_log(defects.stop(log, t=0.0), CFG)
+    assert clean is None and rep.action == "refused" and "s left" in rep.why
+    assert rep.found[0]["what"] == "stop"

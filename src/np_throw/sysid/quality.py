@@ -260,6 +260,7 @@ def inspect_log(log: RobotLog, cfg: QualityConfig) -> tuple[RobotLog | None, Log
     if len(log.time) >= 3:
         log, gap = _gaps(log, rep, cfg)
         log = _stop(log, rep, cfg)  # a prefix: the steps kept are the first ones
+    if len(log.time) >= 3:
         if dead := _dead_joint(log, rep, cfg):  # before tracking: a dead joint follows no command
             rep.action, rep.why = "refused", dead
             return None, rep
