@@ -108,14 +108,23 @@ def test_evaluate_refuses_a_count_it_could_not_hold_and_an_out_it_could_not_writ
     assert a_file.read_text() == "x" and configs.read_text() == "q1\n0\n"
 
 
-def test_evaluate_on_ctrl_c_says_interrupted_without_a_traceback() -> None:
+REAL = ROOT.parent / "shared" / "data" / "ur5e_real"  # the real UR5e logs (read only)
+
+
+@pytest.mark.parametrize("argv", [
+    ["np_throw.evaluate", "--checkpoint", str(CHECKPOINT), "--num-configs", "200000", "--batch", "256"],
+    ["np_throw.sysid", "diagnose", "--measured", str(REAL), "--out", "OUT", "--quiet"],
+], ids=["evaluate", "sysid"])
+def test_a_command_on_ctrl_c_says_interrupted_without_a_traceback(argv: list[str], tmp_path: Path) -> None:
+    if "np_throw.sysid" in argv and not REAL.is_dir():
+        pytest.skip(f"real logs not found at {REAL}")
+    argv = [str(tmp_path / "out") if a == "OUT" else a for a in argv]
     # a shell's background job starts with SIGINT ignored, and Python keeps that: restore it
-    proc = subprocess.Popen([sys.executable, "-m", "np_throw.evaluate", "--checkpoint", str(CHECKPOINT),
-                             "--num-configs", "200000", "--batch", "256"], cwd=ROOT, env=ENV, text=True,
+    proc = subprocess.Popen([sys.executable, "-m", *argv], cwd=ROOT, env=ENV, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
-        time.sleep(25)  # past the imports: in the episodes
+        time.sleep(25)  # past the imports: in the work
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=120)
     finally:

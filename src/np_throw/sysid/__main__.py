@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from np_throw.cli import EXPECTED_ERRORS
+from np_throw.cli import EXPECTED_ERRORS, run_main
 from np_throw.config import load_section
 from np_throw.envs.config import PLANAR_JOINTS
 from np_throw.paths import check_output_dir, check_output_file
@@ -261,4 +261,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)  # Ctrl-C: one line 'interrupted', 130

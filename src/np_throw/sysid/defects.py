@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from np_throw.cli import fail
+from np_throw.cli import fail, run_main
 from np_throw.paths import check_output_dir
 from np_throw.sysid.logs import LogError, RobotLog, read_log, write_hardware_log
 
@@ -158,4 +158,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_main(main)  # Ctrl-C: one line 'interrupted', 130
