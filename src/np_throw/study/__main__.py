@@ -100,7 +100,7 @@ def run_transfer(args: argparse.Namespace, n: int, t0: float) -> dict:
     ev = transfer.evaluation(policies, models, n, args.seeds, args.batch, not args.no_progress, args.overrides)
     throws, cands = transfer.planned_throws(policies, models, target, args.object, args.overrides)
     pl = transfer.plan_rows(throws, target)
-    fig = transfer.figure(ev, pl, throws, target)
+    fig = transfer.figure(ev, throws, target)
     text, summary = transfer.text(ev, pl, cands, target, args.object)
     wall = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)

@@ -195,9 +195,9 @@ def plan_rows(throws: list[PlannedThrow], target: tuple[float, float]) -> pd.Dat
     return pd.DataFrame(rows)
 
 
-def figure(ev: pd.DataFrame, pl: pd.DataFrame, throws: list[PlannedThrow], target: tuple[float, float]) -> Figure:
-    """Success and landing error per policy and model; the planned streams' shoulder-to-wrist
-    velocity commands; where each stream lands on the identified model."""
+def figure(ev: pd.DataFrame, throws: list[PlannedThrow], target: tuple[float, float]) -> Figure:
+    """Success and landing error per policy and model; the planned streams' shoulder velocity
+    commands, labelled with where each lands on the identified model."""
     fig, (a, b, c) = plt.subplots(1, 3, figsize=(15, 4.2))
     labels = list(dict.fromkeys(ev["policy"]))
     x = np.arange(len(labels))
