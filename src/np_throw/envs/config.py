@@ -69,7 +69,11 @@ class SimConfig:
     solimp: list[float] = field(default_factory=lambda: [0.9, 0.95, 0.001])  # object contact impedance
     contact_gap: float = 0.003  # m; the object counts as on the tray while its lowest point is
     # within this of the tray surface (above it), so micro-separations are not releases
-    device: str = "cpu"  # torch device for the env's tensors
+    device: str = "cpu"  # cpu | cuda | cuda:N: where backend warp runs the physics, and the env's output tensors
+    backend: str = "batch"  # physics: batch (mujoco.batch on CPU threads) | warp (MuJoCo Warp, the [gpu] extra)
+    warp_nconmax: int = 16  # backend warp: contacts allocated per world (an overflow fails that world's step)
+    warp_njmax: int = 96  # backend warp: constraint rows allocated per world
+    warp_graph: bool = True  # backend warp on CUDA: each physics step is one captured CUDA graph
 
     @property
     def substeps(self) -> int:
@@ -103,6 +107,13 @@ class SimConfig:
         check(0 <= self.contact_gap <= 0.05, "env.sim.contact_gap", f"must be in [0, 0.05] m, got {self.contact_gap}")
         check(self.device == "cpu" or self.device.startswith("cuda"), "env.sim.device",
               f"must be cpu or cuda[:i], got {self.device!r}")
+        check(self.backend in ("batch", "warp"), "env.sim.backend", f"must be batch or warp, got {self.backend!r}")
+        if self.backend == "warp":
+            check(self.solver != "pgs", "env.sim.solver", "pgs is not in MuJoCo Warp: use newton or cg")
+            check(self.noslip_iterations == 0, "env.sim.noslip_iterations",
+                  "the noslip solver is not in MuJoCo Warp: use 0")
+            check(self.warp_nconmax >= 1 and self.warp_njmax >= 1, "env.sim.warp_nconmax",
+                  f"warp_nconmax and warp_njmax must be >= 1, got {self.warp_nconmax}, {self.warp_njmax}")
         return self
 
 

@@ -4,7 +4,8 @@ Per step (order of hooks):
 1. ``"command"`` [N, n_sub, 4, J] (q, qd, qdd, jerk per substep for the active joints, from
    :class:`~np_throw.envs.transforms.JerkIntegrator`) is expanded to all planar joints;
    inactive joints hold their initial angle.
-2. :class:`~np_throw.envs.physics.BatchSim` tracks it with the PD actuators for n_sub
+2. the physics (``env.sim.backend``: :class:`~np_throw.envs.physics.BatchSim` or
+   :class:`~np_throw.envs.warp_physics.WarpSim`) tracks it with the PD actuators for n_sub
    physics steps, switching the object's friction between mu_s and mu_k on slip.
 3. Task functions update the episode outcome, the reward terms and the termination: the
    object on the floor (or, with ``task.end_at_rest``, the outcome decided and the arm at
@@ -43,7 +44,7 @@ from np_throw.envs.config import (
     config_limits,
     load_env_config,
 )
-from np_throw.envs.physics import BatchSim, SubstepRecord
+from np_throw.envs.physics import SubstepRecord, make_sim
 from np_throw.envs.target_focus import TargetFocus
 from np_throw.envs.transforms import COMMAND_KEY
 
@@ -124,7 +125,7 @@ class ThrowEnv(EnvBase):
         super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
         self.cfg = cfg
         self.num_envs = int(num_envs)
-        self.sim = BatchSim(cfg, self.num_envs)
+        self.sim = make_sim(cfg, self.num_envs)
         self.active = [PLANAR_JOINTS.index(j) for j in cfg.robot.active_joints]
         self.n_joints = len(self.active)
         self.n_sub = cfg.sim.substeps

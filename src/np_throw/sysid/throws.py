@@ -7,7 +7,7 @@ and the measured horizontal position ``crossing_x`` (m, from the robot base) whe
 object's centre came down through the height ``crossing_z`` (m) — a basket rim, or the floor
 plus half the object's height for a landing point.
 
-Each throw is replayed in the full throwing model (``BatchSim``: arm, tray and object, the
+Each throw is replayed in the full throwing model (``make_sim``: arm, tray and object, the
 commands upsampled to the physics rate), many parameter sets side by side; the candidates of
 ``OBJECT_EFFECTS`` (dynamic / static friction error, restitution, air drag) are named by the
 same held-out rounds as the arm diagnosis (``naming.py``). The fix is written as object
@@ -31,7 +31,7 @@ import yaml  # noqa: E402
 
 from np_throw.envs.config import EnvConfig, config_limits  # noqa: E402
 from np_throw.envs.effects import Effect, Param  # noqa: E402
-from np_throw.envs.physics import BatchSim  # noqa: E402
+from np_throw.envs.physics import SimBase, make_sim  # noqa: E402
 from np_throw.planning.config import PlanConfig  # noqa: E402
 from np_throw.sysid.config import SysidRun  # noqa: E402
 from np_throw.sysid.dataset import hermite  # noqa: E402
@@ -51,9 +51,9 @@ class ObjectEffect(Effect):
     """A correction of the object model: one ``ObjectConfig`` field, set per simulation."""
 
     kind = "object"
-    field: str  # the ObjectConfig / BatchSim attribute it sets
+    field: str  # the ObjectConfig / SimBase attribute it sets
 
-    def apply_sim(self, sim: BatchSim, p: np.ndarray) -> None:
+    def apply_sim(self, sim: SimBase, p: np.ndarray) -> None:
         """Write the per-simulation values p [N, 1] (before ``set_objects``)."""
         getattr(sim, self.field)[:] = p[:, 0]
 
@@ -207,14 +207,14 @@ class ThrowSim:
         self.qd_ref = np.stack([r[1] for r in refs])
         self.z = np.array([t.crossing_z for t in throws])
         self.x_meas = np.array([t.crossing_x for t in throws])
-        self._sims: dict[int, BatchSim] = {}
+        self._sims: dict[int, SimBase] = {}
 
     def crossing(self, effects: list[tuple[ObjectEffect, np.ndarray]], num_sets: int) -> np.ndarray:
         """Simulated crossing x [num_sets, n_throws] (the last x when the object never crosses)."""
         n = len(self.throws)
         total = n * num_sets
         if total not in self._sims:
-            self._sims[total] = BatchSim(self.cfg, total)
+            self._sims[total] = make_sim(self.cfg, total)
         sim = self._sims[total]
         ids = np.arange(total)
         for attr in ("mu_s_scale", "mu_k_scale", "restitution", "drag"):
