@@ -7,6 +7,7 @@ three minutes on two cores.
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -139,3 +140,33 @@ def test_a_tiny_training_run_on_warp(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr[-2000:]
     assert (run_dir / "latest.pt").exists()
     assert "iter    2" in res.stdout
+
+
+def test_the_shipped_policy_scores_within_a_point_on_warp(tmp_path: Path) -> None:
+    """``evaluate`` of checkpoints/cpu_seed0.pt on 256 configurations (seed 0, 1 kHz) with each
+    backend: the success rates within 1 point, the mean errors within 1 cm."""
+    out = {}
+    for backend in ("batch", "warp"):
+        res = subprocess.run([sys.executable, "-m", "np_throw.evaluate", "--checkpoint", "checkpoints/cpu_seed0.pt",
+                              "--num-configs", "256", "--seed", "0", "--out", str(tmp_path / backend),
+                              f"env.sim.backend={backend}"], cwd=ROOT, capture_output=True, text=True, timeout=900)
+        assert res.returncode == 0, res.stderr[-2000:]
+        out[backend] = json.loads((tmp_path / backend / "summary.json").read_text())
+    assert out["batch"]["success_rate"] > 0.9  # the policy throws: the comparison means something
+    assert abs(out["warp"]["success_rate"] - out["batch"]["success_rate"]) <= 0.01
+    assert abs(out["warp"]["mean_error_m"] - out["batch"]["mean_error_m"]) <= 0.01
+
+
+def test_warp_settings_it_cannot_run_are_refused_by_name() -> None:
+    """PGS, the noslip solver and rendering are not on the Warp backend: one error naming the key."""
+    from np_throw.config import ConfigError
+    from np_throw.envs.gym_api import ThrowVectorEnv
+
+    with pytest.raises(ConfigError, match="env.sim.solver"):
+        load_env_config(None, [*WARP, "env.sim.solver=pgs"])
+    with pytest.raises(ConfigError, match="env.sim.noslip_iterations"):
+        load_env_config(None, [*WARP, "env.sim.noslip_iterations=2"])
+    with pytest.raises(ConfigError, match="env.sim.backend"):
+        load_env_config(None, ["env.sim.backend=mjx"])
+    with pytest.raises(ValueError, match="env.sim.backend=batch"):
+        ThrowVectorEnv(load_env_config(None, WARP), num_envs=2, render_mode="rgb_array")

@@ -2,6 +2,7 @@
 a gymnasium SyncVectorEnv of single simulations.
 
     python -m np_throw.bench [--num-envs 1024] [--steps 16] [--config configs/paper.yaml]
+    python -m np_throw.bench --backend warp --device cuda --num-envs 4096   # MuJoCo Warp
 
 All do the same work per env step: ``n_sub`` physics steps of the throwing model for
 N simulations with PD control, from the same reset states (sampled objects resting on the
@@ -13,7 +14,12 @@ physics is measured before and after the env and averaged (the machine's speed d
 Prints one line per measurement and, last, one JSON object:
 ``env_steps_per_s``, ``gym_vector_steps_per_s``, ``raw_physics_steps_per_s`` (in env steps),
 ``gym_steps_per_s`` (null with ``--gym-steps 0``), ``ratio_vs_raw``, ``ratio_gym_vector_vs_env``, ``ratio_vs_gym``,
-``num_envs``, ``timestep``, ``substeps``.
+``num_envs``, ``timestep``, ``substeps``, ``backend``, ``device``, ``env_physics_steps_per_s``
+(env steps x substeps).
+
+With ``--backend warp`` the raw baseline is bare MuJoCo Warp on the same model and states (the
+controls copied in and one ``mujoco_warp.step``, or its captured graph, per physics step) and
+the two CPU baselines (gymnasium vector env, SyncVectorEnv) are skipped.
 """
 
 from __future__ import annotations
@@ -110,6 +116,19 @@ def bench_raw(cfg: EnvConfig, n: int, steps: int) -> float:
     return n * steps / (time.perf_counter() - t0)
 
 
+def bench_raw_warp(cfg: EnvConfig, n: int, steps: int) -> float:
+    """Env steps/s of bare MuJoCo Warp (``WarpSim.run_controls``) on the same model, reset
+    states and random-jerk PD controls."""
+    sim = reset_states(cfg, n).sim
+    ctrl = torch.as_tensor(random_controls(cfg, sim.arm_q.copy(), steps + 1), dtype=torch.float32,
+                           device=sim.device)
+    sim.run_controls(ctrl[0])
+    t0 = time.perf_counter()
+    for k in range(steps):
+        sim.run_controls(ctrl[k + 1])
+    return n * steps / (time.perf_counter() - t0)
+
+
 def bench_gym(cfg: EnvConfig, n: int, steps: int) -> float | None:
     """Env steps/s of a gymnasium SyncVectorEnv of single-MjData envs on the same states and
     controls; None without gymnasium (``pip install -e ".[bench]"``)."""
@@ -164,22 +183,29 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--gym-steps", type=bounded_int(0, MAX_STEPS), default=3,
                    help="env steps for the (slow) gymnasium baseline; 0 skips it")
     p.add_argument("--config", type=Path, default=None)
+    p.add_argument("--backend", choices=("batch", "warp"), default=None, help="env.sim.backend (default: the config's)")
+    p.add_argument("--device", default=None, help="env.sim.device, e.g. cuda (default: the config's)")
     p.add_argument("overrides", nargs="*", help="env.key=value config overrides")
     args = p.parse_intermixed_args(argv)
-    cfg = load_env_config(args.config, args.overrides)
-    n = args.num_envs
+    extra = [f"env.sim.{k}={v}" for k, v in (("backend", args.backend), ("device", args.device)) if v is not None]
+    cfg = load_env_config(args.config, [*args.overrides, *extra])
+    n, warp = args.num_envs, cfg.sim.backend == "warp"
     print(f"N={n}, timestep {cfg.sim.timestep} s, {cfg.sim.substeps} substeps per env step, "
-          f"{torch.get_num_threads()} torch threads")
-    raw_before = bench_raw(cfg, n, args.steps)
+          f"backend {cfg.sim.backend} on {cfg.sim.device}, {torch.get_num_threads()} torch threads")
+    raw_of = bench_raw_warp if warp else bench_raw
+    raw_before = raw_of(cfg, n, args.steps)
     env = bench_env(cfg, n, args.steps)
-    print(f"transformed ThrowEnv  {env:10.0f} env steps/s")
-    gym_vec = bench_gym_vector(cfg, n, args.steps)
+    print(f"transformed ThrowEnv  {env:10.0f} env steps/s ({env * cfg.sim.substeps:.0f} physics steps/s)")
+    gym_vec = None if warp else bench_gym_vector(cfg, n, args.steps)
     if gym_vec is not None:
         print(f"gymnasium ThrowVectorEnv {gym_vec:7.0f} env steps/s ({gym_vec / env:.2f}x the TorchRL env)")
-    raw = 0.5 * (raw_before + bench_raw(cfg, n, args.steps))
-    print(f"raw mujoco.batch      {raw:10.0f} env steps/s")
-    gym_rate = bench_gym(cfg, n, args.gym_steps) if args.gym_steps else None
-    if not args.gym_steps:
+    raw = 0.5 * (raw_before + raw_of(cfg, n, args.steps))
+    print(f"raw {'MuJoCo Warp' if warp else 'mujoco.batch'}      {raw:10.0f} env steps/s "
+          f"({raw * cfg.sim.substeps:.0f} physics steps/s; the env is {env / raw:.2f}x of it)")
+    gym_rate = bench_gym(cfg, n, args.gym_steps) if args.gym_steps and not warp else None
+    if warp:
+        print("gymnasium baselines  (skipped with --backend warp: they are CPU baselines)")
+    elif not args.gym_steps:
         print("gymnasium SyncVectorEnv  (skipped: --gym-steps 0)")
     elif gym_rate is None:
         print("gymnasium SyncVectorEnv  (not installed: pip install -e \".[bench]\")")
@@ -196,6 +222,9 @@ def main(argv: list[str] | None = None) -> dict:
         "num_envs": n,
         "timestep": cfg.sim.timestep,
         "substeps": cfg.sim.substeps,
+        "backend": cfg.sim.backend,
+        "device": cfg.sim.device,
+        "env_physics_steps_per_s": round(env * cfg.sim.substeps, 1),
     }
     print(json.dumps(result))
     return result

@@ -124,10 +124,12 @@ def run_episodes(env: Any, actor: Any, init: dict[str, torch.Tensor] | None = No
     brake_clear = base.cfg.task.brake_when_clear
     brake_step = torch.full((n,), -1)  # the first step the integrator braked (task.brake_when_clear)
     qd, qdd = [], [td["integrator", "x"][:, 2].cpu().double()]
+    params = next(iter(actor.parameters()), None) if hasattr(actor, "parameters") else None
+    actor_device = env.device if params is None else params.device
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for k in range(base.cfg.task.horizon):
             x = td["integrator", "x"]
-            td = actor(td)
+            td = actor(td) if actor_device == env.device else actor(td.to(actor_device)).to(env.device)
             if brake_clear:  # from here on the integrator brakes (whatever the action)
                 clear = td["outcome", "clear"].squeeze(-1).cpu() > 0.5
                 brake_step = torch.where(clear & (brake_step < 0), k, brake_step)

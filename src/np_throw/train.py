@@ -366,7 +366,8 @@ class Trainer:
         if self.evaluator is None or not (last or self.iteration % t.eval_every == 0):
             return {}
         start = time.perf_counter()
-        actor = self.actor if self.device.type == "cpu" else copy.deepcopy(self.actor).cpu()
+        env_device = torch.device(self.cfg.env.sim.device)  # the evaluation env's
+        actor = self.actor if self.device == env_device else copy.deepcopy(self.actor).to(env_device)
         vn = vecnorm_of(self.env)
         summary = self.evaluator(actor, None if vn is None else vn.state_dict())
         row = {"eval_success": summary["success_rate"], "eval_error_m": summary["mean_error_m"],
@@ -405,13 +406,14 @@ class Trainer:
     def collector(self, total_frames: int) -> Collector:
         """A TorchRL Collector of ``num_envs x horizon`` frames per batch over this trainer's env and actor.
 
-        The env stays on the CPU (MuJoCo) and the actor runs on ``train.device``. The MLP policy needs
+        The env's tensors stay on its device (``env.sim.device``), the actor runs on ``train.device``
+        and the batch is stored there, so the learner gets device tensors. The MLP policy needs
         no env transforms, so the collector is told not to append any (torchrl >= 0.16 would add an
         ``InitTracker`` otherwise).
         """
         t = self.cfg.train
         return Collector(self.env, self.actor, frames_per_batch=t.num_envs * t.horizon, total_frames=total_frames,
-                         device="cpu", storing_device="cpu", policy_device=self.device,
+                         device=self.env.device, storing_device=self.device, policy_device=self.device,
                          auto_register_policy_transforms=False)
 
     def run(self) -> None:

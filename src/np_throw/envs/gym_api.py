@@ -92,6 +92,8 @@ class ThrowVectorEnv(VectorEnv):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.cfg = load_env_config(cfg)
+        if render_mode is not None and self.cfg.sim.backend != "batch":
+            raise ValueError(f"render_mode={render_mode!r} needs env.sim.backend=batch (got {self.cfg.sim.backend!r})")
         self.env = make_env(self.cfg, num_envs=num_envs, seed=seed, normalize=False)
         self.base: ThrowEnv = self.env.base_env
         self.num_envs = self.base.num_envs

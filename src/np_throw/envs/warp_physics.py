@@ -39,7 +39,7 @@ def import_warp():  # noqa: ANN201
     try:
         import warp
 
-        warp.config.quiet = True  # before Warp initializes: no banner, no per-module load lines
+        warp.config.log_level = warp.LOG_WARNING  # before Warp initializes: no banner, no module load lines
         import mujoco_warp
     except ImportError as err:
         raise ImportError(f"env.sim.backend=warp needs MuJoCo Warp: pip install -e \".[gpu]\" ({err})") from err
@@ -175,6 +175,15 @@ class WarpSim(SimBase):
             self._wp.capture_launch(self._graph)
         else:
             self._mjw.step(self._m, self._d)
+
+    def run_controls(self, ctrl: torch.Tensor) -> None:
+        """Bare physics, the benchmark's baseline: the controls [N, c, nu] (on the device) one
+        physics step each, nothing recorded, no friction switch; returns when the device is done."""
+        with self._scope():
+            for k in range(ctrl.shape[1]):
+                self._ctrl.copy_(ctrl[:, k])
+                self._physics_step()
+        self._wp.synchronize_device(self._wp_device)
 
     def step(self, q_ref: np.ndarray, qd_ref: np.ndarray) -> tuple[SubstepRecord, np.ndarray]:
         """Track the substep commands [N, n_sub, 3] with the PD actuators (as ``BatchSim.step``:
