@@ -20,11 +20,14 @@ flicker would count as a release.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import functools
+import operator
+from dataclasses import dataclass, fields
 
 import mujoco
 import mujoco.batch
 import numpy as np
+import torch
 
 from np_throw.envs.actuator_net import LearnedActuator
 from np_throw.envs.config import PLANAR_JOINTS, EnvConfig
@@ -56,6 +59,14 @@ class SubstepRecord:
     arm_contact: np.ndarray  # bool, object touches the robot other than the tray
     ee_speed: np.ndarray  # m/s, tray-site linear speed
     slipping: np.ndarray  # bool, kinetic friction in use
+
+    def to_host(self) -> SubstepRecord:
+        """This record of torch tensors as numpy arrays (floats in float64)."""
+        out = {}
+        for f in fields(self):
+            x = getattr(self, f.name).cpu()
+            out[f.name] = x.numpy() if x.dtype == torch.bool else x.double().numpy()
+        return SubstepRecord(**out)
 
 
 def apply_state_effects(effects: list[tuple[Effect, np.ndarray]], forcerange: np.ndarray, qd: np.ndarray,
@@ -179,10 +190,12 @@ class SimBase:
         ln = np.log(np.clip(e, 1e-9, 1.0))
         return np.where(e > 0, -ln / np.sqrt(np.pi**2 + ln**2), self.cfg.sim.solref[1])
 
-    def _record(self, qp: np.ndarray, qv: np.ndarray, sd: np.ndarray, on: np.ndarray) -> SubstepRecord:
-        """The substep record of states qp, qv, sensordata sd and on-tray flags on, [N, n_sub, ...]."""
+    def _record(self, qp, qv, sd, on):  # noqa: ANN001, ANN202
+        """The substep record of states qp, qv, sensordata sd and on-tray flags on, [N, n_sub, ...]:
+        numpy arrays, or torch tensors (a record of tensors, for a device backend to copy back)."""
         s = self.idx.sensors
-        rel_vx = np.abs(sd[..., s["object_rel_linvel"].start])
+        rel_vx = abs(sd[..., s["object_rel_linvel"].start])
+        arm = [sd[..., s[f"arm_contact_{g}"].start] > 0 for g in ARM_GEOMS]
         return SubstepRecord(
             obj_pos=qp[..., self.idx.obj_qpos],
             obj_vel=qv[..., self.idx.obj_dof],
@@ -191,8 +204,8 @@ class SimBase:
             stand_contact=sd[..., s["stand_contact"].start] > 0,
             robot_env_contact=(sd[..., s["robot_floor_contact"].start] > 0)
             | (sd[..., s["robot_stand_contact"].start] > 0),
-            arm_contact=np.any([sd[..., s[f"arm_contact_{g}"].start] > 0 for g in ARM_GEOMS], axis=0),
-            ee_speed=np.linalg.norm(sd[..., s["tray_linvel"]], axis=-1),
+            arm_contact=functools.reduce(operator.or_, arm),
+            ee_speed=(sd[..., s["tray_linvel"]] ** 2).sum(-1) ** 0.5,
             slipping=on & (rel_vx > self.cfg.sim.slip_speed),
         )
 

@@ -226,6 +226,5 @@ class WarpSim(SimBase):
         state = torch.cat([self._qpos, self._qvel], 1)
         failed = ~torch.isfinite(state).all(1) | (state.abs() > MAX_VALUE).any(1) | (self._overflow != 0)
         self._overflow.zero_()
-        host = [x.cpu().numpy() for x in (qp, qv, sd, on, failed)]
-        qp_h, qv_h, sd_h = (x.astype(np.float64) for x in host[:3])
-        return self._record(qp_h, qv_h, sd_h, host[3]), host[4]
+        # the record is reduced on the device: what crosses to the host is its ~15 numbers per substep
+        return self._record(qp, qv, sd, on).to_host(), failed.cpu().numpy()
