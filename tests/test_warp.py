@@ -170,3 +170,25 @@ def test_warp_settings_it_cannot_run_are_refused_by_name() -> None:
         load_env_config(None, ["env.sim.backend=mjx"])
     with pytest.raises(ValueError, match="env.sim.backend=batch"):
         ThrowVectorEnv(load_env_config(None, WARP), num_envs=2, render_mode="rgb_array")
+
+
+def test_a_diagnosed_model_yaml_runs_on_warp(tmp_path: Path) -> None:
+    """What ``sysid diagnose`` writes (model effects and a learned actuator model) drives the
+    arm the same on both backends: joints within 1e-4 rad after four policy steps."""
+    from np_throw.envs.actuator_net import LearnedActuator
+
+    rng = np.random.default_rng(0)
+    weights = [(rng.normal(size=(8, 8)), rng.normal(size=8)), (rng.normal(size=(8, 1)), np.zeros(1))]
+    net = LearnedActuator(weights, np.ones((5, 3)), np.full(3, 5.0), 0.01).save(tmp_path / "actuator_model.npz")
+    def arm_after_four_steps(overrides: list[str]) -> np.ndarray:
+        env = make_env(load_env_config(None, overrides), num_envs=2, seed=0, normalize=False)
+        td = env.reset()
+        for _ in range(4):
+            td["action"] = torch.full((2, 3), 0.5)
+            td = env.step(td)["next"]
+        return env.base_env.sim.arm_q.copy()
+
+    model = [*EFFECTS, f"env.robot.actuator_model={net}"]
+    arm = {b: arm_after_four_steps([*model, f"env.sim.backend={b}"]) for b in ("batch", "warp")}
+    assert np.abs(arm["warp"] - arm["batch"]).max() < 1e-4
+    assert np.abs(arm_after_four_steps(WARP) - arm["warp"]).max() > 1e-3  # the model changed the motion
