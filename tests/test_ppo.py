@@ -68,6 +68,27 @@ def test_the_adaptive_lr_rises_when_updates_are_small_and_the_critic_keeps_its_o
     assert logs["entropy"] == pytest.approx(3 * (0.5 * math.log(2 * math.pi * math.e) + std), abs=1e-3)
 
 
+def test_the_linear_lr_decays_over_the_nearer_budget(tmp_path: Path) -> None:
+    """lr_schedule linear: lr at the start, lr_end at the end of total_frames or of
+    max_wall_time_s, whichever comes first; the update sets it and leaves it whatever the KL."""
+    from np_throw.train import linear_lr
+
+    cfg = load_config("tiny", ["train.lr_schedule=linear", "train.lr=1e-3", "train.lr_end=1e-4",
+                               "train.total_frames=1000", "train.max_wall_time_s=100"])
+    t = cfg.train
+    assert linear_lr(t, 0, 0.0) == pytest.approx(1e-3)
+    assert linear_lr(t, 500, 10.0) == pytest.approx(5.5e-4)  # frames are the nearer budget
+    assert linear_lr(t, 100, 75.0) == pytest.approx(3.25e-4)  # the wall clock is
+    assert linear_lr(t, 2000, 0.0) == pytest.approx(1e-4)  # past the end: lr_end
+    trainer = Trainer(cfg, tmp_path)
+    trainer.frames, trainer.wall = 500, 0.0
+    trainer.update(collect(trainer))
+    assert trainer.lr == pytest.approx(5.5e-4)
+    assert trainer.optim.param_groups[0]["lr"] == pytest.approx(5.5e-4)
+    with pytest.raises(Exception, match="train.lr_end"):
+        load_config("tiny", ["train.lr_schedule=linear", "train.lr_end=1e-2"])
+
+
 def test_the_critic_learns_normalized_returns(tmp_path: Path) -> None:
     trainer = Trainer(load_config("tiny", ["env.reward.crossing=300"]), tmp_path)
     td = collect(trainer)

@@ -54,7 +54,7 @@ from np_throw.numerics import PROBE_ROWS, resolve
 from np_throw.paths import check_output_dir
 from np_throw.ppo_loss import ThrowPPOLoss
 from np_throw.run_lock import RunLock
-from np_throw.train_config import Config, load_config, staged_reward
+from np_throw.train_config import Config, TrainConfig, load_config, staged_reward
 
 # glibc maps and unmaps big tensors over and over on this machine kind; these made the
 # PPO update 20-35 % faster in a measurement on a 2-core machine of this kind. They must be
@@ -76,6 +76,15 @@ PRETRAIN_ROWS = 16384  # demonstration steps per behaviour-cloning step before t
 # between the collecting and the current Gaussians, which drives the adaptive lr)
 LOSS_LOGS = {"loss_objective": "loss_objective", "loss_critic": "loss_critic", "loss_entropy": "loss_entropy",
              "loss_bounds": "loss_bounds", "kl": "kl_exact", "kl_approx": "kl_approx", "entropy": "entropy_gaussian"}
+
+
+def linear_lr(t: TrainConfig, frames: int, wall: float) -> float:
+    """``train.lr_schedule: linear``: the rate after ``frames`` frames and ``wall`` s of training,
+    from ``lr`` down to ``lr_end`` over the budget (the nearer of total_frames and max_wall_time_s)."""
+    done = frames / t.total_frames
+    if t.max_wall_time_s is not None:
+        done = max(done, wall / t.max_wall_time_s)
+    return t.lr_end + (t.lr - t.lr_end) * max(0.0, 1.0 - done)
 
 
 def resolve_device(name: str) -> torch.device:
@@ -308,6 +317,12 @@ class Trainer:
         key = self.loss.tensor_keys.sample_log_prob
         batch.set_(key, self.score(batch).to(batch.get(key).dtype))
 
+    def set_lr(self, lr: float) -> None:
+        """The learning rate of the actor (and of the critic when ``train.critic_lr`` is null)."""
+        self.lr = lr
+        for g in self.optim.param_groups:
+            g["lr"] = lr
+
     def update(self, batch: TensorDictBase) -> dict[str, float]:
         """GAE + epochs of minibatch PPO on one collected batch [N, T]; adapts the lr."""
         t = self.cfg.train
@@ -327,6 +342,8 @@ class Trainer:
         imitation: list[float] = []
         weight = t.demos.weight(self.frames) if self.demos is not None else 0.0
         vn = vecnorm_of(self.env)
+        if t.lr_schedule == "linear":
+            self.set_lr(linear_lr(t, self.frames, self.wall))
         for _ in range(t.epochs):
             perm = torch.randperm(n)
             for start in range(0, n - mb + 1, mb):
@@ -350,11 +367,9 @@ class Trainer:
             kl = sum(logs["kl"][-max(1, n // mb):]) / max(1, n // mb)
             if t.lr_schedule == "adaptive":
                 if kl > 2.0 * t.kl_target:
-                    self.lr = max(self.lr / 1.5, t.lr_min)
+                    self.set_lr(max(self.lr / 1.5, t.lr_min))
                 elif kl < 0.5 * t.kl_target:
-                    self.lr = min(self.lr * 1.5, t.lr_max)
-                for g in self.optim.param_groups:
-                    g["lr"] = self.lr
+                    self.set_lr(min(self.lr * 1.5, t.lr_max))
         out = {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
         out["imitation_weight"] = weight
         out["imitation_mse"] = sum(imitation) / len(imitation) if imitation else math.nan

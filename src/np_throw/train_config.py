@@ -115,7 +115,9 @@ class TrainConfig:
     bounds_coef: float = 0.001  # normal: weight of sum_j relu(|mean_j| - bounds_soft)^2 in the loss
     bounds_soft: float = 1.1  # normal: the soft bound on the mean
     lr: float = 1e-3  # Adam learning rate (start)
-    lr_schedule: str = "adaptive"  # adaptive (KL-driven, as rl-games) | fixed
+    lr_schedule: str = "adaptive"  # adaptive (KL-driven, as rl-games) | fixed | linear (from lr down to
+    # lr_end over the budget: total_frames or max_wall_time_s, whichever is nearer its end)
+    lr_end: float = 1e-4  # linear: the rate at the budget's end
     kl_target: float = 0.008  # adaptive schedule: lr / 1.5 above 2x, x 1.5 below 0.5x
     rescore_actions: bool = False  # score the collected actions as the loss does before updating.
     # With tanh_normal the collector scores the exact pre-tanh sample, the loss the one rebuilt from
@@ -173,7 +175,7 @@ class TrainConfig:
         check_finite(self, "train")
         for name in ("num_envs", "horizon", "total_frames", "epochs", "minibatch_size", "checkpoint_every"):
             check(int(getattr(self, name)) >= 1, f"train.{name}", f"must be >= 1, got {getattr(self, name)}")
-        for name in ("lr", "kl_target", "clip", "lr_min", "lr_max", "reward_scale"):
+        for name in ("lr", "kl_target", "clip", "lr_min", "lr_max", "lr_end", "reward_scale"):
             check(getattr(self, name) > 0, f"train.{name}", f"must be > 0, got {getattr(self, name)}")
         for name in ("eval_every", "snapshot_every"):
             check(getattr(self, name) >= 0, f"train.{name}", f"must be >= 0 (0: off), got {getattr(self, name)}")
@@ -191,8 +193,10 @@ class TrainConfig:
               f"must be > 0 or null, got {self.critic_lr}")
         check(self.critic_max_grad_norm > 0, "train.critic_max_grad_norm",
               f"must be > 0, got {self.critic_max_grad_norm}")
-        check(self.lr_schedule in ("adaptive", "fixed"), "train.lr_schedule",
-               f"must be adaptive or fixed, got {self.lr_schedule!r}")
+        check(self.lr_schedule in ("adaptive", "fixed", "linear"), "train.lr_schedule",
+               f"must be adaptive, fixed or linear, got {self.lr_schedule!r}")
+        check(self.lr_schedule != "linear" or self.lr_min <= self.lr_end <= self.lr, "train.lr_end",
+              f"must be within [lr_min, lr] = [{self.lr_min}, {self.lr}], got {self.lr_end}")
         check(all(int(h) >= 1 for h in self.actor_hidden + self.critic_hidden), "train.actor_hidden",
                "layer widths must be >= 1")
         check(0.0 <= self.target_focus <= 1.0, "train.target_focus", f"must be in [0, 1], got {self.target_focus}")
