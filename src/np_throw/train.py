@@ -78,6 +78,11 @@ LOSS_LOGS = {"loss_objective": "loss_objective", "loss_critic": "loss_critic", "
              "loss_bounds": "loss_bounds", "kl": "kl_exact", "kl_approx": "kl_approx", "entropy": "entropy_gaussian"}
 
 
+def _mean(values: list[torch.Tensor]) -> float:
+    """The mean of scalar tensors, summed in float64 in order (0.0 for none): one host sync."""
+    return float(sum(v.double() for v in values) / max(1, len(values)))
+
+
 def linear_lr(t: TrainConfig, frames: int, wall: float) -> float:
     """``train.lr_schedule: linear``: the rate after ``frames`` frames and ``wall`` s of training,
     from ``lr`` down to ``lr_end`` over the budget (the nearer of total_frames and max_wall_time_s)."""
@@ -338,8 +343,9 @@ class Trainer:
         optims = [o for o in (self.optim, self.critic_optim) if o is not None]
         n = flat.shape[0]
         mb = min(t.minibatch_size, n)
-        logs: dict[str, list[float]] = {name: [] for name in LOSS_LOGS}
-        imitation: list[float] = []
+        # the per-minibatch figures stay tensors on the device until the epoch's end (no sync per minibatch)
+        logs: dict[str, list[torch.Tensor]] = {name: [] for name in LOSS_LOGS}
+        imitation: list[torch.Tensor] = []
         weight = t.demos.weight(self.frames) if self.demos is not None else 0.0
         vn = vecnorm_of(self.env)
         if t.lr_schedule == "linear":
@@ -354,7 +360,7 @@ class Trainer:
                 if weight > 0:
                     err = self.demos.error(self.mean_action, vn, torch.randint(len(self.demos), (t.demos.batch,)))
                     total = total + weight * err
-                    imitation.append(float(err.detach()))
+                    imitation.append(err.detach())
                 for o in optims:
                     o.zero_grad(set_to_none=True)
                 total.backward()
@@ -363,16 +369,16 @@ class Trainer:
                 for o in optims:
                     o.step()
                 for name, key in LOSS_LOGS.items():
-                    logs[name].append(float(out.get(key, torch.zeros(())).detach()))
-            kl = sum(logs["kl"][-max(1, n // mb):]) / max(1, n // mb)
+                    logs[name].append(out.get(key, torch.zeros(())).detach())
+            kl = _mean(logs["kl"][-max(1, n // mb):])
             if t.lr_schedule == "adaptive":
                 if kl > 2.0 * t.kl_target:
                     self.set_lr(max(self.lr / 1.5, t.lr_min))
                 elif kl < 0.5 * t.kl_target:
                     self.set_lr(min(self.lr * 1.5, t.lr_max))
-        out = {k: sum(v) / max(1, len(v)) for k, v in logs.items()}
+        out = {k: _mean(v) for k, v in logs.items()}
         out["imitation_weight"] = weight
-        out["imitation_mse"] = sum(imitation) / len(imitation) if imitation else math.nan
+        out["imitation_mse"] = _mean(imitation) if imitation else math.nan
         return out
 
     def periodic_eval(self, last: bool) -> dict[str, float]:
