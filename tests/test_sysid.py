@@ -645,6 +645,21 @@ def test_learned_actuator_gradient_matches_autograd() -> None:
         np.testing.assert_allclose(gb, tb.grad.numpy(), rtol=1e-9, atol=1e-12 * np.abs(tb.grad.numpy()).max())
 
 
+def test_the_fold_check_gives_the_same_report_in_one_thread_as_in_two(setup) -> None:
+    """The folds are independent: fold_check in one thread repeats diagnose's (sysid.workers = 2)."""
+    from dataclasses import replace
+
+    from np_throw.sysid.folds import fold_check
+
+    cfg, sim, streams = setup
+    eff = get_effect("delay")()
+    logs = simulate_logs(streams, sim, cfg.sysid.synthetic, [(eff, hidden("delay", 7)[None])])
+    d = diagnose(logs, cfg, progress=False)
+    assert d.folds is not None and d.folds["settled"]
+    one = fold_check(d.sims["ds"], lambda: ArmSim(cfg.env), d.base, d.rounds, d.found, replace(cfg.sysid, workers=1))
+    assert one == d.folds
+
+
 def test_folds_split_by_trajectory() -> None:
     from np_throw.sysid.folds import fold_indices
 

@@ -136,7 +136,7 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
     stop = threading.Event()
 
     def check(found: EffectList, rounds: list[Round]) -> dict | None:
-        return fold_check(ds, ArmSim(worker_env), base, rounds, found, sc) if sc.folds else None
+        return fold_check(ds, lambda: ArmSim(worker_env), base, rounds, found, sc) if sc.folds else None
 
     with ThreadPoolExecutor(max_workers=2) as pool:
         def before_last(found: EffectList, done: list[Round]) -> None:

@@ -16,6 +16,9 @@ not every candidate: the rounds' screening is the expensive part and is done onc
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from typing import Any
 
@@ -59,14 +62,20 @@ def contenders(rnd: Round, winner: str, count: int, cfg: SysidConfig) -> dict[st
     return {r["effect"]: EFFECTS[r["effect"]].from_dict(r["params"], 3) for r in others[:count]}
 
 
-def fold_check(ds: Dataset, sim: ArmSim, base: EffectList, rounds: list[Round], found: EffectList,
-               cfg: SysidConfig) -> dict[str, Any]:
-    """The per-fold report of the named effects (see the module docstring): ``report.json["folds"]``."""
+def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, rounds: list[Round],
+               found: EffectList, cfg: SysidConfig) -> dict[str, Any]:
+    """The per-fold report of the named effects (see the module docstring): ``report.json["folds"]``.
+    The folds are independent: ``sysid.workers`` threads take them, each with its own simulator
+    from ``make_sim``."""
     folds = fold_indices(len(ds), min(cfg.folds, len(ds)), cfg.seed)  # a fold per log when there are fewer
     named = [r.winner.effect.name for r in rounds if r.winner is not None]
     rivals = {name: contenders(r, name, cfg.fold_contenders, cfg) for name, r in zip(named, rounds, strict=False)}
-    per_fold = []
-    for idx in folds:
+    local = threading.local()
+
+    def one_fold(idx: list[int]) -> dict[str, Any]:
+        if not hasattr(local, "sim"):
+            local.sim = make_sim()
+        sim = local.sim
         test = ds.subset(idx)
         train = ds.subset([i for i in range(len(ds)) if i not in idx])
         fitted = refit(train, sim, base, found, cfg)
@@ -83,7 +92,10 @@ def fold_check(ds: Dataset, sim: ArmSim, base: EffectList, rounds: list[Round], 
                 g = gap(test, sim, base + fitted[:r] + [(f.effect, f.params)], cfg)[0]
                 other[c] = _relative(gaps[r].combined, g.combined)
             row["rounds"].append({"effect": name, "improvement": rel, "contenders": other})
-        per_fold.append(row)
+        return row
+
+    with ThreadPoolExecutor(max_workers=max(1, min(cfg.workers, len(folds)))) as pool:
+        per_fold = list(pool.map(one_fold, folds))
     report: dict[str, Any] = {"folds": len(folds), "seed": cfg.seed, "per_fold": per_fold, "rounds": []}
     settled = True
     for r, name in enumerate(named):
