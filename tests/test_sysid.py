@@ -646,10 +646,11 @@ def test_learned_actuator_gradient_matches_autograd() -> None:
 
 
 def test_the_fold_check_gives_the_same_report_in_one_thread_as_in_two(setup) -> None:
-    """The folds are independent: fold_check in one thread repeats diagnose's (sysid.workers = 2)."""
+    """The folds are independent: fold_check in one thread repeats diagnose's (sysid.workers = 2);
+    with sysid.fold_learned each fold also scores the learned actuator model trained on it."""
     from dataclasses import replace
 
-    from np_throw.sysid.folds import fold_check
+    from np_throw.sysid.folds import fold_check, fold_lines
 
     cfg, sim, streams = setup
     eff = get_effect("delay")()
@@ -658,6 +659,13 @@ def test_the_fold_check_gives_the_same_report_in_one_thread_as_in_two(setup) -> 
     assert d.folds is not None and d.folds["settled"]
     one = fold_check(d.sims["ds"], lambda: ArmSim(cfg.env), d.base, d.rounds, d.found, replace(cfg.sysid, workers=1))
     assert one == d.folds
+    # sysid.fold_learned: the learned actuator model trained and scored on each fold as well
+    quick = replace(cfg.sysid, fold_learned=True, learned=replace(cfg.sysid.learned, iterations=20))
+    full = fold_check(d.sims["ds"], lambda: ArmSim(cfg.env), d.base, d.rounds, d.found, quick)
+    assert full["rounds"] == d.folds["rounds"]  # the effects' part is unchanged
+    assert len(full["with_learned"]["pos_gap_reduction_per_fold"]) == full["folds"]
+    assert all(np.isfinite(f["gap_learned"]["pos_rms_rad"]) for f in full["per_fold"])
+    assert any("learned actuator model trained per fold" in line for line in fold_lines(full))
 
 
 def test_folds_split_by_trajectory() -> None:

@@ -132,6 +132,8 @@ class SysidConfig:
     fold_contenders: int = 1  # ... against this many of each round's strongest other candidates
     fold_max_iter: int = 10  # least-squares iterations of a fold's refit (it starts at the named values) ...
     fold_rel_tol: float = 1e-3  # ... which stops once an iteration gains less than this fraction
+    fold_learned: bool = False  # also train the learned actuator model per fold (on the fold's training
+    # logs, over its refitted effects) and score the whole fix on the fold: 5 trainings more
     seed: int = 0
     excite: ExciteConfig = field(default_factory=ExciteConfig)
     synthetic: SyntheticConfig = field(default_factory=SyntheticConfig)

@@ -11,7 +11,9 @@ fitted on the fold's training logs with the earlier effects held, from their rou
 effect is confirmed when it passes the improvement threshold on most folds and its contenders
 do not beat it there (by more than ``sysid.occam_margin``, as in the rounds); otherwise the
 report says which choice the data do not settle. Only the final models are refitted per fold,
-not every candidate: the rounds' screening is the expensive part and is done once.
+not every candidate: the rounds' screening is the expensive part and is done once. With
+``sysid.fold_learned`` the learned actuator model is trained per fold too, and the whole fix
+(named effects and learned model) is scored on each fold.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.config import SysidConfig
 from np_throw.sysid.dataset import Dataset
 from np_throw.sysid.fitting import _bounds, arm_residuals, fit_effect, gap, levenberg_marquardt, split_columns
+from np_throw.sysid.learned import learn_actuator
 from np_throw.sysid.naming import NEAR_MISS, Round
 
 
@@ -92,6 +95,9 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
                 g = gap(test, sim, base + fitted[:r] + [(f.effect, f.params)], cfg)[0]
                 other[c] = _relative(gaps[r].combined, g.combined)
             row["rounds"].append({"effect": name, "improvement": rel, "contenders": other})
+        if cfg.fold_learned:  # the whole fix: the learned model trained on this fold's training logs
+            _, g_net, info = learn_actuator(train, test, sim, base + fitted, cfg, progress=False)
+            row["gap_learned"], row["learned_accepted"] = g_net.as_dict(), info["accepted"]
         return row
 
     with ThreadPoolExecutor(max_workers=max(1, min(cfg.workers, len(folds)))) as pool:
@@ -119,6 +125,12 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
     report["named_model"] = {"effects": named, "pos_gap_reduction_per_fold": pos.round(4).tolist(),
                              "pos_gap_reduction_median": float(np.median(pos)),
                              "pos_gap_reduction_range": [float(pos.min()), float(pos.max())]}
+    if cfg.fold_learned:
+        full = np.array([_relative(f["gap_before"]["pos_rms_rad"], f["gap_learned"]["pos_rms_rad"]) for f in per_fold])
+        report["with_learned"] = {"pos_gap_reduction_per_fold": full.round(4).tolist(),
+                                  "pos_gap_reduction_median": float(np.median(full)),
+                                  "pos_gap_reduction_range": [float(full.min()), float(full.max())],
+                                  "accepted_on": int(sum(f["learned_accepted"] for f in per_fold))}
     report["settled"] = bool(settled)
     return report
 
@@ -136,6 +148,12 @@ def fold_lines(rep: dict[str, Any]) -> list[str]:
         lines.append(f"folds ({k}): the named effects shrink the held-out position gap by "
                      f"{100 * m['pos_gap_reduction_median']:.0f} % (median; range "
                      f"{100 * m['pos_gap_reduction_range'][0]:.0f} to {100 * m['pos_gap_reduction_range'][1]:.0f} %)")
+    if "with_learned" in rep:
+        w = rep["with_learned"]
+        lo, hi = (100 * v for v in w["pos_gap_reduction_range"])
+        lines.append(f"folds ({k}): with the learned actuator model trained per fold, by "
+                     f"{100 * w['pos_gap_reduction_median']:.0f} % (median; range {lo:.0f} to {hi:.0f} %; "
+                     f"it passes the bar on {w['accepted_on']} of {k})")
     return lines
 
 
