@@ -192,3 +192,23 @@ def test_a_diagnosed_model_yaml_runs_on_warp(tmp_path: Path) -> None:
     arm = {b: arm_after_four_steps([*model, f"env.sim.backend={b}"]) for b in ("batch", "warp")}
     assert np.abs(arm["warp"] - arm["batch"]).max() < 1e-4
     assert np.abs(arm_after_four_steps(WARP) - arm["warp"]).max() > 1e-3  # the model changed the motion
+
+
+@pytest.mark.slow
+def test_the_captured_physics_step_is_the_eager_one() -> None:
+    """WarpSim.capture (what CUDA runs with env.sim.warp_graph) on the CPU device: five policy
+    steps with the graph give the eager steps' state bit for bit (slow: a cold cache compiles ~2 min)."""
+    cfg = load_env_config(None, WARP)
+    eager, graph = WarpSim(cfg, 4), WarpSim(cfg, 4)
+    graph.capture()
+    home = np.asarray(cfg.robot.home)
+    for sim in (eager, graph):
+        sim.set_objects(np.arange(4), OBJECTS)
+        sim.reset(np.arange(4), np.tile(home, (4, 1)))
+    for k in range(5):
+        q = np.tile(home + 0.05 * k, (4, cfg.sim.substeps, 1))
+        for sim in (eager, graph):
+            sim.step(q, np.zeros_like(q))
+    assert np.abs(eager.arm_q - home).max() > 0.1  # the arm followed the commands away from home
+    np.testing.assert_array_equal(graph.qpos, eager.qpos)
+    np.testing.assert_array_equal(graph.qvel, eager.qvel)

@@ -73,10 +73,17 @@ class WarpSim(SimBase):
         self._apply_effects(cfg, n)
         self._graph = None
         if self.device.type == "cuda" and s.warp_graph:
-            with self._scope(), wp.ScopedCapture(device=self._wp_device, stream=self._stream,
-                                                 force_module_load=True) as capture:
-                mjw.step(self._m, self._d)
-            self._graph = capture.graph
+            self.capture()
+
+    def capture(self) -> None:
+        """Capture one physics step as a Warp graph, launched in place of ``mujoco_warp.step``
+        from then on: on CUDA at construction (``env.sim.warp_graph``); the CPU device can
+        capture too (its first capture compiles for ~2 min), which the tests use."""
+        wp = self._wp
+        with self._scope(), wp.ScopedCapture(device=self._wp_device, stream=self._stream,
+                                             force_module_load=True) as capture:
+            self._mjw.step(self._m, self._d)
+        self._graph = capture.graph
 
     def _scope(self):  # noqa: ANN202
         """Warp's device (and on CUDA torch's stream) for the calls inside."""
