@@ -55,10 +55,12 @@ class WarpSim(SimBase):
         self._wp, self._mjw = wp, mjw
         s, n = cfg.sim, self.num_envs
         self.device = torch.device(s.device)
-        if self.device.type == "cuda" and not torch.cuda.is_available():
-            raise RuntimeError(f"env.sim.device={s.device}: no CUDA device is visible to torch")
-        self._wp_device = wp.get_device(str(self.device) if self.device.type == "cpu" or self.device.index is not None
-                                        else "cuda:0")
+        if self.device.type == "cuda":
+            if not torch.cuda.is_available():
+                raise RuntimeError(f"env.sim.device={s.device}: no CUDA device is visible to torch")
+            if self.device.index is None:  # plain "cuda": torch's current device, named for Warp
+                self.device = torch.device("cuda", torch.cuda.current_device())
+        self._wp_device = wp.get_device(str(self.device))
         self._stream = wp.stream_from_torch(torch.cuda.current_stream(self.device)) \
             if self.device.type == "cuda" else None
         with self._scope():
