@@ -676,3 +676,19 @@ def test_folds_split_by_trajectory() -> None:
     assert fold_indices(13, 5, seed=1) != folds
     with pytest.raises(ValueError, match="folds"):
         fold_indices(3, 5, seed=0)
+
+
+def test_the_folds_verdict_confirms_flags_or_rejects_a_round() -> None:
+    """An effect passing on most folds with no contender beating it there is confirmed; one that
+    misses the bar or loses to a contender but still shrinks most folds' gaps by a near miss stays,
+    flagged unsettled; one that does not is rejected (diagnose's model stops before it)."""
+    from np_throw.sysid.config import SysidConfig
+    from np_throw.sysid.folds import verdict
+
+    cfg = SysidConfig()  # threshold 10 %, near miss 5 %
+    imp = np.array([0.12, 0.15, 0.11, 0.06, 0.14])
+    assert verdict(imp, {"lag": 0}, cfg) == "confirmed"
+    assert verdict(imp, {"lag": 3}, cfg) == "unsettled"  # a contender explains most folds better
+    assert verdict(np.array([0.098, 0.061, 0.143, 0.09, 0.12]), {}, cfg) == "unsettled"  # at the bar
+    assert verdict(np.array([0.02, 0.03, 0.12, 0.01, 0.11]), {"lag": 0}, cfg) == "rejected"
+    assert verdict(np.array([0.2, 0.2, 0.2, 0.0, 0.0]), {}, cfg) == "confirmed"  # 3 of 5 is most

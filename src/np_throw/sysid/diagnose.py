@@ -154,9 +154,10 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
         else:
             qa_all, qda_all, sparse, net, g_net, info = finish(found, sim, progress)
             folds = check(found, rounds)
-    last = len(rounds)  # the rounds whose effects stand: up to the first the folds do not confirm
-    if folds is not None and not folds["settled"]:
-        last = next(i for i, r in enumerate(folds["rounds"]) if not r["confirmed"])
+    last = len(rounds)  # the rounds whose effects stand: up to the first the folds reject
+    status = [r["status"] for r in folds["rounds"]] if folds is not None else []
+    if "rejected" in status:
+        last = status.index("rejected")
         found, found_ci = found[:last], found_ci[:last]
         qa_all, qda_all, sparse, net, g_net, info = finish(found, sim, progress)
     gb = rounds[0].gap_before
@@ -183,8 +184,10 @@ def augmented_config(cfg: SysidRun, d: Diagnosis, actuator_model: str | Path | N
 
 def report(d: Diagnosis) -> dict:
     """``report.json``: effect, params with intervals, ranking, gaps, where."""
+    status = [r["status"] for r in d.folds["rounds"]] if d.folds else []
     named = [{"effect": e.name, "params": e.to_dict(p, 3), "ci95": e.to_dict(c, 3)}
-             for (e, p), c in zip(d.found, d.found_ci, strict=True)]
+             | ({"folds": status[i]} if status else {})
+             for i, ((e, p), c) in enumerate(zip(d.found, d.found_ci, strict=True))]
     first = named[0] if named else None
     return {
         "effect": first["effect"] if first else None,

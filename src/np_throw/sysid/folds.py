@@ -10,10 +10,12 @@ per fold, and the same for the round's strongest other candidates (``sysid.fold_
 fitted on the fold's training logs with the earlier effects held, from their round's fit). An
 effect is confirmed when it passes the improvement threshold on most folds and its contenders
 do not beat it there (by more than ``sysid.occam_margin``, as in the rounds); otherwise the
-report says which choice the data do not settle. Only the final models are refitted per fold,
-not every candidate: the rounds' screening is the expensive part and is done once. With
-``sysid.fold_learned`` the learned actuator model is trained per fold too, and the whole fix
-(named effects and learned model) is scored on each fold.
+report says which choice the data do not settle. An unsettled effect that still shrinks most
+folds' gaps by a near miss or more stays in the model, flagged, and the later rounds (fitted on
+top of it) are judged in turn; one that does not is rejected and the model stops before it.
+Only the final models are refitted per fold, not every candidate: the rounds' screening is the
+expensive part and is done once. With ``sysid.fold_learned`` the learned actuator model is
+trained per fold too, and the whole fix (named effects and learned model) is scored on each fold.
 """
 
 from __future__ import annotations
@@ -33,6 +35,10 @@ from np_throw.sysid.dataset import Dataset
 from np_throw.sysid.fitting import _bounds, arm_residuals, fit_effect, gap, levenberg_marquardt, split_columns
 from np_throw.sysid.learned import learn_actuator
 from np_throw.sysid.naming import NEAR_MISS, Round
+
+VERDICT_TEXT = {"confirmed": "confirmed",
+                "unsettled": "NOT settled by the data (kept in the model, flagged unsettled)",
+                "rejected": "rejected (the model stops before it)"}
 
 
 def fold_indices(n: int, k: int, seed: int) -> list[list[int]]:
@@ -111,14 +117,14 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
         # named effect (a more flexible candidate that contains it always fits a hair better)
         beaten = {c: int(sum(_gap_ratio(f["rounds"][r]["contenders"][c]) * (1 + cfg.occam_margin)
                              < _gap_ratio(f["rounds"][r]["improvement"]) for f in per_fold)) for c in rivals[name]}
-        wins = len(per_fold) - max(beaten.values(), default=0)
-        ok = passes > len(per_fold) / 2 and wins > len(per_fold) / 2
-        settled = settled and ok
+        status = verdict(imp, beaten, cfg)
+        settled = settled and status == "confirmed"
         note = (f"{name}: passes on {passes} of {len(per_fold)} folds"
                 + "".join(f"; {c} does better on {b}" for c, b in beaten.items() if b))
         report["rounds"].append({"effect": name, "improvement_per_fold": imp.round(4).tolist(),
                                  "median": float(np.median(imp)), "min": float(imp.min()), "max": float(imp.max()),
-                                 "passes": passes, "contenders_better_on": beaten, "confirmed": bool(ok),
+                                 "passes": passes, "contenders_better_on": beaten,
+                                 "confirmed": status == "confirmed", "status": status,
                                  "folds_disagree": bool(passes not in (0, len(per_fold)) or any(beaten.values())),
                                  "note": note})
     pos = np.array([_relative(f["gap_before"]["pos_rms_rad"], f["gap_after"]["pos_rms_rad"]) for f in per_fold])
@@ -135,14 +141,27 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
     return report
 
 
+def verdict(improvement: np.ndarray, beaten: dict[str, int], cfg: SysidConfig) -> str:
+    """What the folds say of one round's effect, from its held-out improvement per fold and the
+    folds on which each contender beats it: ``confirmed`` (it passes the threshold on most folds
+    and no contender beats it on most), ``unsettled`` (not confirmed, but it still shrinks the gap
+    of most folds by a near miss or more: a real improvement whose name or size the data do not
+    settle; it stays in the model, flagged) or ``rejected`` (the model stops before it)."""
+    k = len(improvement)
+    passes = int((improvement >= cfg.min_improvement).sum())
+    wins = k - max(beaten.values(), default=0)
+    if passes > k / 2 and wins > k / 2:
+        return "confirmed"
+    return "unsettled" if int((improvement >= NEAR_MISS * cfg.min_improvement).sum()) > k / 2 else "rejected"
+
+
 def fold_lines(rep: dict[str, Any]) -> list[str]:
     """Summary lines of ``report.json["folds"]``."""
     k = rep["folds"]
     lines = []
     for r in rep["rounds"]:
-        verdict = "confirmed" if r["confirmed"] else "NOT settled by the data"
         lines.append(f"folds ({k}): {r['note']}; held-out improvement median {100 * r['median']:.1f} % "
-                     f"(range {100 * r['min']:.1f} to {100 * r['max']:.1f} %): {verdict}")
+                     f"(range {100 * r['min']:.1f} to {100 * r['max']:.1f} %): {VERDICT_TEXT[r['status']]}")
     m = rep["named_model"]
     if m["effects"]:
         lines.append(f"folds ({k}): the named effects shrink the held-out position gap by "

@@ -158,7 +158,8 @@ def named_lines(rep: dict) -> list[str]:
     lines = [f"where: {rep['where']['summary']}"]
     for e in rep["effects"]:
         vals = ", ".join(f"{k}={_fmt(v)} +- {_fmt(e['ci95'][k])}" for k, v in e["params"].items())
-        lines.append(f"missing effect: {e['effect']} ({vals})")
+        flag = "; NOT settled by the folds (see below)" if e.get("folds") == "unsettled" else ""
+        lines.append(f"missing effect: {e['effect']} ({vals}){flag}")
     if not rep["effects"]:
         lines.append("no missing effect found: no candidate shrinks the held-out gap significantly")
     ranking = rep["rounds"][0]["ranking"] if rep.get("rounds") else rep.get("ranking", [])
