@@ -1,17 +1,21 @@
-"""The PPO update in float32 against bfloat16 inner layers: ``python -m np_throw.tools.bench_update``.
+"""What the PPO update costs on this machine, two ways of running it side by side:
+``python -m np_throw.tools.bench_update [--compare dtype|compile]``.
 
-Also prints what ``train.matmul_dtype: auto`` picks on this machine (``np_throw.numerics``) beside
-the faster of the two measured updates, so that a user can see the pick is right.
+``--compare dtype`` (the default): float32 against bfloat16 inner layers; also prints what
+``train.matmul_dtype: auto`` picks on this machine (``np_throw.numerics``) beside the faster of
+the two measured updates, so that a user can see the pick is right. ``--compare compile``: the
+float32 networks eager against ``torch.compile`` of their MLPs (the first update compiles;
+its time is printed apart and not in the medians).
 
 Collects one batch of a config (``--checkpoint`` to collect with a trained policy, whose
 action distribution is sharper and so more sensitive to rounding), then on that batch:
 
 - precision: the log-probability of the batch's actions and the state values under the same
-  weights with ``train.matmul_dtype`` float32 and bfloat16 (mean |difference|, and
-  ``0.5 E[d^2]``, the KL-like figure to set against ``train.kl_target``);
+  weights both ways (mean |difference|, and ``0.5 E[d^2]``, the KL-like figure to set against
+  ``train.kl_target``);
 - speed: ``Trainer.update`` (GAE, epochs of minibatch PPO, Adam) and one actor forward on
   ``num_envs`` observations (the collector's per-step inference), alternating the two
-  precisions ``--repeats`` times; medians and their ratio (measured in this one run).
+  ``--repeats`` times; medians and their ratio (measured in this one run).
 
 JSON on the last line.
 """
@@ -28,11 +32,15 @@ from pathlib import Path
 import torch
 
 from np_throw.cli import fail, run_main
+from np_throw.modules import ConcatMLP
 from np_throw.numerics import PROBE_ROWS, resolve
 from np_throw.train import Trainer
 from np_throw.train_config import load_config
 
-DTYPES = ("float32", "bfloat16")
+COMPARISONS = {  # --compare: the two variants, each as its train.matmul_dtype and whether its MLPs are compiled
+    "dtype": {"float32": ("float32", False), "bfloat16": ("bfloat16", False)},
+    "compile": {"eager": ("float32", False), "compiled": ("float32", True)},
+}
 
 
 def timed(fn) -> float:
@@ -42,26 +50,42 @@ def timed(fn) -> float:
     return time.perf_counter() - t0
 
 
+def compile_mlps(tr: Trainer) -> None:
+    """Compile every ConcatMLP's MLP of the actor and the critic in place (``nn.Module.compile``:
+    the module tree, which the loss module's functional parameters follow, stays as it is)."""
+    for net in (tr.actor, tr.critic):
+        for m in net.modules():
+            if isinstance(m, ConcatMLP):
+                m.mlp.compile()
+
+
 def main() -> None:
-    """Measure precision and speed of the two matmul dtypes and print them."""
+    """Measure precision and speed of the two variants and print them."""
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default="configs/cpu.yaml")
     ap.add_argument("--checkpoint", default=None, help="collect with this trained policy (a train checkpoint)")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--compare", choices=list(COMPARISONS), default="dtype",
+                    help="float32 against bfloat16 inner layers, or eager against torch.compile")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args()
     if args.repeats < 1:
         fail("--repeats must be >= 1")
+    variants = COMPARISONS[args.compare]
+    names = list(variants)
     trainers: dict[str, Trainer] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for dt in DTYPES:
+        for name, (dt, _) in variants.items():
             cfg = load_config(args.config, [*args.overrides, f"train.matmul_dtype={dt}"])
-            trainers[dt] = Trainer(cfg, Path(tmp) / dt)
+            trainers[name] = Trainer(cfg, Path(tmp) / name)
             if args.checkpoint:
-                trainers[dt].load(Path(args.checkpoint))
-        ref = trainers["float32"]
-        trainers["bfloat16"].actor.load_state_dict(ref.actor.state_dict())
-        trainers["bfloat16"].critic.load_state_dict(ref.critic.state_dict())
+                trainers[name].load(Path(args.checkpoint))
+        ref, other = trainers[names[0]], trainers[names[1]]
+        other.actor.load_state_dict(ref.actor.state_dict())
+        other.critic.load_state_dict(ref.critic.state_dict())
+        for name, (_, compiled) in variants.items():
+            if compiled:
+                compile_mlps(trainers[name])
         t = ref.cfg.train
         fpb = t.num_envs * t.horizon
         collector = ref.collector(fpb)
@@ -71,16 +95,16 @@ def main() -> None:
         flat = batch.reshape(-1)
         logp, value = {}, {}
         with torch.no_grad():
-            for dt, tr in trainers.items():
+            for name, tr in trainers.items():
                 dist = tr.actor.get_dist(flat.select(*tr.actor.in_keys).clone())
-                logp[dt] = dist.log_prob(flat["action"]).float()
-                value[dt] = tr.critic(flat.select(*tr.critic.in_keys).clone())["state_value"].float()
-        d = logp["bfloat16"] - logp["float32"]
+                logp[name] = dist.log_prob(flat["action"]).float()
+                value[name] = tr.critic(flat.select(*tr.critic.in_keys).clone())["state_value"].float()
+        d = logp[names[1]] - logp[names[0]]
         precision = {
             "logp_abs_diff_mean": float(d.abs().mean()), "logp_abs_diff_p99": float(d.abs().quantile(0.99)),
             "kl_like": float(0.5 * (d ** 2).mean()), "kl_target": t.kl_target,
-            "value_abs_diff_rel": float((value["bfloat16"] - value["float32"]).abs().mean()
-                                        / value["float32"].abs().mean().clamp_min(1e-9)),
+            "value_abs_diff_rel": float((value[names[1]] - value[names[0]]).abs().mean()
+                                        / value[names[0]].abs().mean().clamp_min(1e-9)),
         }
         print(f"precision: |d logp| mean {precision['logp_abs_diff_mean']:.4f}, p99 "
               f"{precision['logp_abs_diff_p99']:.4f}; 0.5 E[d^2] = {precision['kl_like']:.2e} "
@@ -88,30 +112,42 @@ def main() -> None:
               flush=True)
 
         obs = batch[:, 0].select(*ref.actor.in_keys)
-        times: dict[str, dict[str, list[float]]] = {dt: {"update": [], "inference": []} for dt in DTYPES}
-        for _ in range(args.repeats):
-            for dt, tr in trainers.items():
-                times[dt]["update"].append(timed(lambda tr=tr: tr.update(batch.clone())))
+        first = {}
+        if args.compare == "compile":  # the first update and inference compile: timed apart
+            for name, tr in trainers.items():
+                first[name] = timed(lambda tr=tr: tr.update(batch.clone()))
                 with torch.no_grad():
-                    times[dt]["inference"].append(timed(lambda tr=tr: [tr.actor(obs.clone()) for _ in range(10)]) / 10)
-                print(f"{dt:9s} update {times[dt]['update'][-1]:6.2f} s ({fpb / times[dt]['update'][-1]:7.0f} frames/s)"
-                      f"  inference {1000 * times[dt]['inference'][-1]:6.2f} ms", flush=True)
-    med = {dt: {k: statistics.median(v) for k, v in times[dt].items()} for dt in DTYPES}
+                    tr.actor(obs.clone())
+                print(f"{name:9s} first update {first[name]:6.2f} s (compiles)", flush=True)
+        times: dict[str, dict[str, list[float]]] = {n: {"update": [], "inference": []} for n in names}
+        for _ in range(args.repeats):
+            for name, tr in trainers.items():
+                tn = times[name]
+                tn["update"].append(timed(lambda tr=tr: tr.update(batch.clone())))
+                with torch.no_grad():
+                    tn["inference"].append(timed(lambda tr=tr: [tr.actor(obs.clone()) for _ in range(10)]) / 10)
+                print(f"{name:9s} update {tn['update'][-1]:6.2f} s ({fpb / tn['update'][-1]:7.0f} frames/s)"
+                      f"  inference {1000 * tn['inference'][-1]:6.2f} ms", flush=True)
+    med = {n: {k: statistics.median(v) for k, v in times[n].items()} for n in names}
+    a, b = names
     result = {
-        "config": args.config, "frames_per_batch": fpb, "actor_hidden": t.actor_hidden,
-        "update_s": {dt: med[dt]["update"] for dt in DTYPES},
-        "update_frames_per_s": {dt: fpb / med[dt]["update"] for dt in DTYPES},
-        "inference_ms": {dt: 1000 * med[dt]["inference"] for dt in DTYPES},
-        "update_speedup": med["float32"]["update"] / med["bfloat16"]["update"],
-        "inference_speedup": med["float32"]["inference"] / med["bfloat16"]["inference"],
+        "config": args.config, "compare": args.compare, "frames_per_batch": fpb, "actor_hidden": t.actor_hidden,
+        "update_s": {n: med[n]["update"] for n in names},
+        "update_frames_per_s": {n: fpb / med[n]["update"] for n in names},
+        "inference_ms": {n: 1000 * med[n]["inference"] for n in names},
+        "update_speedup": med[a]["update"] / med[b]["update"],  # of the second over the first
+        "inference_speedup": med[a]["inference"] / med[b]["inference"],
+        "faster_update": min(names, key=lambda n: med[n]["update"]),
         **precision,
     }
-    pick = resolve("auto", t.actor_hidden, min(t.minibatch_size, PROBE_ROWS))
-    result.update(auto_pick=pick.chosen, probe_s=pick.seconds, cpu=pick.cpu, cpu_features=pick.features,
-                  faster_update=min(DTYPES, key=lambda dt: med[dt]["update"]))
-    print(f"bfloat16 inner layers: update {result['update_speedup']:.2f}x, inference "
-          f"{result['inference_speedup']:.2f}x faster than float32")
-    print(f"{pick.line()}; the faster update here: {result['faster_update']}")
+    print(f"{b}: update {result['update_speedup']:.2f}x, inference {result['inference_speedup']:.2f}x "
+          f"as fast as {a}")
+    if first:
+        result["first_update_s"] = first
+    if args.compare == "dtype":
+        pick = resolve("auto", t.actor_hidden, min(t.minibatch_size, PROBE_ROWS))
+        result.update(auto_pick=pick.chosen, probe_s=pick.seconds, cpu=pick.cpu, cpu_features=pick.features)
+        print(f"{pick.line()}; the faster update here: {result['faster_update']}")
     print(json.dumps(result))
 
 
