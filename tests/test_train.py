@@ -76,7 +76,8 @@ def test_evaluate_round_trip(tiny_run: Path, tmp_path: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())
     for key in ("success_rate", "num_configs", "mean_error_m", "mean_max_ee_speed", "mean_release_time_s"):
         assert key in summary
-    assert summary["num_configs"] == 12
+    assert summary["num_configs"] == 12 and "by distance" in res.stdout
+    assert sum(b["num_configs"] for b in summary["bands"]["distance_m"]) == 12
     episodes = pd.read_csv(out / "episodes.csv")
     assert len(episodes) == 12 and {"mass", "mu_k", "r_t", "success", "error"} <= set(episodes.columns)
     again = evaluate(tiny_run / "latest.pt", num_configs=12, seed=3, batch=8, progress=False)
@@ -98,6 +99,23 @@ def test_evaluate_on_a_configs_csv(tiny_run: Path, tmp_path: Path) -> None:
     bad.to_csv(path, index=False)
     with pytest.raises(ValueError, match="mu_k"):
         evaluate(tiny_run / "latest.pt", configs=path, progress=False)
+
+
+def test_band_success_splits_the_target_ranges_in_four() -> None:
+    """summary.json["bands"]: success per quarter of env.target.r and env.target.z (the last band
+    closed, a band without configurations NaN)."""
+    from np_throw.envs.config import EnvConfig
+    from np_throw.evaluate import band_line, band_success
+
+    df = pd.DataFrame({"r_t": [1.5, 1.99, 2.0, 3.5, 3.2], "z_t": [0.0, 0.1, 0.6, 2.0, 1.6],
+                       "success": [True, False, True, True, False]})
+    b = band_success(df, EnvConfig())  # r 1.5-3.5, z 0-2
+    assert [r["range"] for r in b["distance_m"]] == [[1.5, 2.0], [2.0, 2.5], [2.5, 3.0], [3.0, 3.5]]
+    assert [r["num_configs"] for r in b["distance_m"]] == [2, 1, 0, 2]
+    assert [r["num_configs"] for r in b["elevation_m"]] == [2, 1, 0, 2]
+    rates = [r["success_rate"] for r in b["distance_m"]]
+    assert rates[0] == 0.5 and rates[1] == 1.0 and np.isnan(rates[2]) and rates[3] == 0.5
+    assert band_line(b).startswith("by distance: 1.5-2 m 50.0 %, 2-2.5 m 100.0 %")
 
 
 def test_bad_checkpoint_path_is_a_clear_error(tmp_path: Path) -> None:

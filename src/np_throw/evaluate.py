@@ -8,7 +8,8 @@ physics step of the run's own evaluations (``train.eval_timestep``; ``env.sim.ti
 another). The observation normalization is frozen at its trained statistics; after an episode's end the
 arm brakes, as a planned stream does. Writes ``DIR/summary.json`` and ``DIR/episodes.csv`` (one
 row per configuration: its parameters, outcome and arm motion, ``np_throw.motion``: settle time
-after the release, RMS commanded jerk before and after it) and prints a short summary.
+after the release, RMS commanded jerk before and after it) and prints a short summary, with the
+success in four bands of target distance and of elevation (``summary.json["bands"]``).
 """
 
 from __future__ import annotations
@@ -69,6 +70,33 @@ def summarize(df: pd.DataFrame) -> dict[str, float]:
     }
 
 
+BANDS = 4  # equal bands of the target distance and elevation ranges in summary.json["bands"]
+
+
+def band_success(df: pd.DataFrame, cfg: EnvConfig, bands: int = BANDS) -> dict[str, list[dict[str, Any]]]:
+    """Success per band of target distance (``r_t`` over ``env.target.r``) and elevation (``z_t``
+    over ``env.target.z``): ``bands`` equal bands each, the last one closed; a band with no
+    configuration has a NaN rate (e.g. ``--configs`` rows outside the config's ranges count nowhere)."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    for key, col, (lo, hi) in (("distance_m", "r_t", cfg.target.r), ("elevation_m", "z_t", cfg.target.z)):
+        edges = [lo + (hi - lo) * i / bands for i in range(bands + 1)]
+        rows = []
+        for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+            inside = (df[col] >= a) & ((df[col] <= b) if i == bands - 1 else (df[col] < b))
+            n = int(inside.sum())
+            rows.append({"range": [a, b], "num_configs": n,
+                         "success_rate": float(df.loc[inside, "success"].mean()) if n else math.nan})
+        out[key] = rows
+    return out
+
+
+def band_line(bands: dict[str, list[dict[str, Any]]]) -> str:
+    """One line of ``band_success``: success per distance band, then per elevation band."""
+    def part(rows: list[dict[str, Any]]) -> str:
+        return ", ".join(f"{r['range'][0]:g}-{r['range'][1]:g} m {100 * r['success_rate']:.1f} %" for r in rows)
+    return f"by distance: {part(bands['distance_m'])}; by elevation: {part(bands['elevation_m'])}"
+
+
 def evaluate(checkpoint: str | Path, num_configs: int = 4096, seed: int = 0, out: str | Path | None = None,
              configs: str | Path | None = None, batch: int = 1024, overrides: list[str] | None = None,
              progress: bool = True, matmul_dtype: str | None = None) -> dict[str, Any]:
@@ -94,7 +122,7 @@ def evaluate(checkpoint: str | Path, num_configs: int = 4096, seed: int = 0, out
     bar.close()
     df = pd.concat(frames, ignore_index=True)
     summary = {**summarize(df), "checkpoint": str(pol.path), "seed": seed, "matmul_dtype": pol.used_dtype,
-               "sim_timestep_s": pol.cfg.env.sim.timestep}
+               "sim_timestep_s": pol.cfg.env.sim.timestep, "bands": band_success(df, pol.cfg.env)}
     if out is not None:
         write_evaluation(df, summary, out)
     return summary
@@ -148,6 +176,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"success rate {100 * s['success_rate']:.1f} % over {s['num_configs']} configurations "
           f"(mean error {s['mean_error_m']:.3f} m, max EE speed {s['mean_max_ee_speed']:.2f} m/s, "
           f"release at {s['mean_release_time_s']:.2f} s; networks in {s['matmul_dtype']})")
+    print(band_line(s["bands"]))
     if "median_settle_time_s" in s:
         print(f"after the release: settle time median {s['median_settle_time_s']:.2f} s, 95th percentile "
               f"{s['p95_settle_time_s']:.2f} s ({100 * s['settled_rate']:.1f} % at rest within the horizon); RMS jerk "
