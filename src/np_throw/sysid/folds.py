@@ -109,7 +109,6 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
     with ThreadPoolExecutor(max_workers=max(1, min(cfg.workers, len(folds)))) as pool:
         per_fold = list(pool.map(one_fold, folds))
     report: dict[str, Any] = {"folds": len(folds), "seed": cfg.seed, "per_fold": per_fold, "rounds": []}
-    settled = True
     for r, name in enumerate(named):
         imp = np.array([f["rounds"][r]["improvement"] for f in per_fold])
         passes = int((imp >= cfg.min_improvement).sum())
@@ -118,7 +117,6 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
         beaten = {c: int(sum(_gap_ratio(f["rounds"][r]["contenders"][c]) * (1 + cfg.occam_margin)
                              < _gap_ratio(f["rounds"][r]["improvement"]) for f in per_fold)) for c in rivals[name]}
         status = verdict(imp, beaten, cfg)
-        settled = settled and status == "confirmed"
         note = (f"{name}: passes on {passes} of {len(per_fold)} folds"
                 + "".join(f"; {c} does better on {b}" for c, b in beaten.items() if b))
         report["rounds"].append({"effect": name, "improvement_per_fold": imp.round(4).tolist(),
@@ -137,7 +135,7 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
                                   "pos_gap_reduction_median": float(np.median(full)),
                                   "pos_gap_reduction_range": [float(full.min()), float(full.max())],
                                   "accepted_on": int(sum(f["learned_accepted"] for f in per_fold))}
-    report["settled"] = bool(settled)
+    report["settled"] = all(r["status"] == "confirmed" for r in report["rounds"])
     return report
 
 
