@@ -692,3 +692,16 @@ def test_the_folds_verdict_confirms_flags_or_rejects_a_round() -> None:
     assert verdict(np.array([0.098, 0.061, 0.143, 0.09, 0.12]), {}, cfg) == "unsettled"  # at the bar
     assert verdict(np.array([0.02, 0.03, 0.12, 0.01, 0.11]), {"lag": 0}, cfg) == "rejected"
     assert verdict(np.array([0.2, 0.2, 0.2, 0.0, 0.0]), {}, cfg) == "confirmed"  # 3 of 5 is most
+
+
+def test_the_sysid_benchmark_names_where_two_reports_differ() -> None:
+    """bench_sysid compares the runs' reports: the path of the first difference, or None."""
+    from np_throw.tools.bench_sysid import first_difference
+
+    rep = {"effects": [{"effect": "servo_gains", "params": {"k": [1.0, 2.0]}}], "gap": 0.5}
+    assert first_difference(rep, json.loads(json.dumps(rep))) is None
+    other = json.loads(json.dumps(rep))
+    other["effects"][0]["params"]["k"][1] = 2.5
+    assert first_difference(rep, other) == "/effects[0]/params/k[1] (2.0 against 2.5)"
+    assert first_difference(rep, {"effects": []}) == "/effects (lengths 1 and 0)"
+    assert first_difference(rep, {"effects": rep["effects"]}) == "/gap (only in one)"

@@ -81,33 +81,52 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
     rivals = {name: contenders(r, name, cfg.fold_contenders, cfg) for name, r in zip(named, rounds, strict=False)}
     local = threading.local()
 
-    def one_fold(idx: list[int]) -> dict[str, Any]:
+    def fold_data(idx: list[int]) -> tuple[ArmSim, Dataset, Dataset]:
         if not hasattr(local, "sim"):
             local.sim = make_sim()
-        sim = local.sim
-        test = ds.subset(idx)
-        train = ds.subset([i for i in range(len(ds)) if i not in idx])
+        return local.sim, ds.subset([i for i in range(len(ds)) if i not in idx]), ds.subset(idx)
+
+    quick = replace(cfg, scan_points=1, max_iter=cfg.fold_max_iter)  # a contender starts at its round's fit
+
+    def rival_gaps(r: int, sim: ArmSim, train: Dataset, test: Dataset, held: EffectList) -> dict[str, float]:
+        """The combined held-out gap of round ``r``'s contenders, each fitted on ``train`` over ``held``."""
+        resid = arm_residuals(train, sim, base, cfg)
+        out = {}
+        for c, prior in rivals[named[r]].items():
+            f = fit_effect(resid, EFFECTS[c](), quick, held, joint=False, prior=prior)
+            out[c] = gap(test, sim, base + held + [(f.effect, f.params)], cfg)[0].combined
+        return out
+
+    def one_fold(idx: list[int]) -> tuple[dict[str, Any], list[float]]:
+        """The fold's refit, its gaps after each round and the later rounds' contenders (round 1's,
+        which need no refit, are a task of their own so that the threads share the work evenly)."""
+        sim, train, test = fold_data(idx)
         fitted = refit(train, sim, base, found, cfg)
         gaps = [gap(test, sim, base + fitted[:r], cfg)[0] for r in range(len(fitted) + 1)]
         row: dict[str, Any] = {"logs": [ds.logs[i].name for i in idx],
                                "gap_before": gaps[0].as_dict(), "gap_after": gaps[-1].as_dict(), "rounds": []}
-        resid = arm_residuals(train, sim, base, cfg)
-        quick = replace(cfg, scan_points=1, max_iter=cfg.fold_max_iter)  # a contender starts at its round's fit
         for r, name in enumerate(named):
             rel = _relative(gaps[r].combined, gaps[r + 1].combined)
-            other = {}
-            for c, prior in rivals[name].items():
-                f = fit_effect(resid, EFFECTS[c](), quick, fitted[:r], joint=False, prior=prior)
-                g = gap(test, sim, base + fitted[:r] + [(f.effect, f.params)], cfg)[0]
-                other[c] = _relative(gaps[r].combined, g.combined)
-            row["rounds"].append({"effect": name, "improvement": rel, "contenders": other})
+            other = rival_gaps(r, sim, train, test, fitted[:r]) if r else {}
+            row["rounds"].append({"effect": name, "improvement": rel,
+                                  "contenders": {c: _relative(gaps[r].combined, g) for c, g in other.items()}})
         if cfg.fold_learned:  # the whole fix: the learned model trained on this fold's training logs
             _, g_net, info = learn_actuator(train, test, sim, base + fitted, cfg, progress=False)
             row["gap_learned"], row["learned_accepted"] = g_net.as_dict(), info["accepted"]
-        return row
+        return row, [g.combined for g in gaps]
+
+    def first_rivals(idx: list[int]) -> dict[str, float]:
+        return rival_gaps(0, *fold_data(idx), [])
 
     with ThreadPoolExecutor(max_workers=max(1, min(cfg.workers, len(folds)))) as pool:
-        per_fold = list(pool.map(one_fold, folds))
+        rows = [pool.submit(one_fold, idx) for idx in folds]  # the dear tasks first
+        firsts = [pool.submit(first_rivals, idx) for idx in folds] if named and rivals[named[0]] else []
+        per_fold = []
+        for k, job in enumerate(rows):
+            row, gaps = job.result()
+            if firsts:
+                row["rounds"][0]["contenders"] = {c: _relative(gaps[0], g) for c, g in firsts[k].result().items()}
+            per_fold.append(row)
     report: dict[str, Any] = {"folds": len(folds), "seed": cfg.seed, "per_fold": per_fold, "rounds": []}
     for r, name in enumerate(named):
         imp = np.array([f["rounds"][r]["improvement"] for f in per_fold])

@@ -11,6 +11,7 @@ in turn, e.g. a ``git worktree`` of an older commit's ``src``).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import resource
 import subprocess
@@ -54,8 +55,9 @@ def _cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run_once(measured: str, overrides: list[str], src: str | None) -> tuple[float, float, list[float]]:
-    """One ``diagnose`` in a fresh process: wall s, CPU s, cores used per second (Linux only)."""
+def run_once(measured: str, overrides: list[str], src: str | None) -> tuple[float, float, list[float], dict]:
+    """One ``diagnose`` in a fresh process: wall s, CPU s, cores used per second (Linux only) and
+    its report.json (less its own timing)."""
     env = dict(os.environ)
     if src:
         env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
@@ -82,10 +84,30 @@ def run_once(measured: str, overrides: list[str], src: str | None) -> tuple[floa
         wall = time.perf_counter() - t0
         r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
         sampler.join()
-    if proc.returncode != 0:
-        last = err.strip().splitlines()[-1] if err.strip() else "no output"
-        fail(f"diagnose failed (exit {proc.returncode}: {' '.join(cmd)}): {last}")
-    return wall, (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime), cores
+        if proc.returncode != 0:
+            last = err.strip().splitlines()[-1] if err.strip() else "no output"
+            fail(f"diagnose failed (exit {proc.returncode}: {' '.join(cmd)}): {last}")
+        rep = json.loads(Path(out, "report.json").read_text())
+    rep.pop("seconds", None)
+    return wall, (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime), cores, rep
+
+
+def first_difference(a: object, b: object, where: str = "") -> str | None:
+    """The path of the first value in which two reports differ (None: identical)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if k not in a or k not in b:
+                return f"{where}/{k} (only in one)"
+            d = first_difference(a[k], b[k], f"{where}/{k}")
+            if d:
+                return d
+        return None
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return f"{where} (lengths {len(a)} and {len(b)})"
+        diffs = (first_difference(x, y, f"{where}[{i}]") for i, (x, y) in enumerate(zip(a, b, strict=True)))
+        return next((d for d in diffs if d), None)
+    return None if a == b else f"{where} ({a!r} against {b!r})"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -109,18 +131,24 @@ def main(argv: list[str] | None = None) -> None:
     if not Path(args.measured).exists() and not any(ch in args.measured for ch in "*?["):
         p.error(f"--measured {args.measured}: no such file or directory")
     walls: dict[str, list[float]] = {label: [] for label, _ in trees}
+    reports: list[tuple[str, dict]] = []
     for k in range(args.runs):
         for label, src in trees:
             before = calibrate()
-            wall, cpu, cores = run_once(args.measured, args.overrides, src)
+            wall, cpu, cores, rep = run_once(args.measured, args.overrides, src)
             after = calibrate()
             walls[label].append(wall)
+            reports.append((f"run {k + 1} {label}", rep))
             print(f"run {k + 1} {label:<12} wall {wall:6.1f} s  cpu {cpu:6.1f} s ({cpu / wall:.2f} cores)  "
                   f"calibration {before:.3f} / {after:.3f} us per physics step", flush=True)
             if args.cores:
                 print("  cores used per second: " + " ".join(f"{c:.1f}" for c in cores), flush=True)
     for label, w in walls.items():
         print(f"{label:<12} mean {np.mean(w):6.1f} s  ({', '.join(f'{x:.1f}' for x in w)})")
+    diffs = [(name, d) for name, rep in reports[1:] if (d := first_difference(reports[0][1], rep))]
+    if len(reports) > 1:
+        print("reports: identical in every run" if not diffs else "reports differ from " + reports[0][0] + ": "
+              + "; ".join(f"{name} at {d}" for name, d in diffs))
 
 
 if __name__ == "__main__":
