@@ -136,6 +136,9 @@ def test_diagnose_names_hidden_effect(setup, name: str) -> None:
     first = folds["rounds"][0]
     assert first["passes"] > folds["folds"] / 2 and first["median"] >= cfg.sysid.min_improvement
     assert sorted(i for f in folds["per_fold"] for i in f["logs"]) == sorted(log.name for log in logs)
+    spans = rep["phases"]  # where the time went: the fold check and what is left run after the rounds began
+    assert {"rounds", "folds", "what is left"} <= set(spans) and all(a <= b for a, b in spans.values())
+    assert spans["rounds"][0] <= spans["folds"][0] <= spans["folds"][1]
 
 
 def test_what_ran_beside_the_last_round_is_redone_when_it_names_an_effect(setup) -> None:

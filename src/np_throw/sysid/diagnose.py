@@ -28,6 +28,8 @@ from __future__ import annotations
 import json
 import os
 import threading
+import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -70,6 +72,7 @@ class Diagnosis:
     learned: LearnedActuator | None = None  # the learned actuator model, when it was kept
     learned_info: dict = field(default_factory=dict)  # learned.learn_actuator's report entry
     folds: dict | None = None  # folds.fold_check's report (None: sysid.folds is 0)
+    phases: dict = field(default_factory=dict)  # name -> [start, end] s from the call: where the time went
 
 
 def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
@@ -84,6 +87,16 @@ def split(n: int, holdout: float, seed: int) -> tuple[list[int], list[int]]:
 def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: PlanConfig | None = None) -> Diagnosis:
     """Run the rounds of naming on ``logs`` with the arm model of ``cfg.env`` (UR joints
     mapped by ``plan``)."""
+    t0 = time.perf_counter()
+    phases: dict[str, list[float]] = {}
+
+    def timed(name: str, fn: Callable, *args: object) -> object:  # fn(*args), its span kept in phases
+        start = time.perf_counter() - t0
+        try:
+            return fn(*args)
+        finally:
+            phases[name] = [round(start, 2), round(time.perf_counter() - t0, 2)]
+
     sc = cfg.sysid
     sim = ArmSim(cfg.env)
     ds = Dataset.of(logs, sim.dt, plan)
@@ -140,11 +153,13 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
 
     with ThreadPoolExecutor(max_workers=2) as pool:
         def before_last(found: EffectList, done: list[Round]) -> None:
-            ahead[:] = [found, pool.submit(finish, found, ArmSim(cfg.env), False, stop),
-                        pool.submit(check, found, done)]
+            phases["last round"] = [round(time.perf_counter() - t0, 2)]
+            ahead[:] = [found, pool.submit(timed, "what is left", finish, found, ArmSim(cfg.env), False, stop),
+                        pool.submit(timed, "folds", check, found, done)]
 
         try:
-            rounds, found, found_ci = name_effects(problem, sc, len(PLANAR_JOINTS), progress, before_last)
+            rounds, found, found_ci = timed("rounds", name_effects, problem, sc, len(PLANAR_JOINTS), progress,
+                                            before_last)
         finally:
             if not ahead or ahead[0] is not found:
                 stop.set()  # what ran ahead is no longer wanted (or the rounds failed)
@@ -152,14 +167,16 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
             qa_all, qda_all, sparse, net, g_net, info = ahead[1].result()
             folds = ahead[2].result()
         else:
-            qa_all, qda_all, sparse, net, g_net, info = finish(found, sim, progress)
-            folds = check(found, rounds)
+            qa_all, qda_all, sparse, net, g_net, info = timed("what is left", finish, found, sim, progress)
+            folds = timed("folds", check, found, rounds)
+    if "last round" in phases:
+        phases["last round"].append(phases["rounds"][1])
     last = len(rounds)  # the rounds whose effects stand: up to the first the folds reject
     status = [r["status"] for r in folds["rounds"]] if folds is not None else []
     if "rejected" in status:
         last = status.index("rejected")
         found, found_ci = found[:last], found_ci[:last]
-        qa_all, qda_all, sparse, net, g_net, info = finish(found, sim, progress)
+        qa_all, qda_all, sparse, net, g_net, info = timed("what is left, again", finish, found, sim, progress)
     gb = rounds[0].gap_before
     ga = g_net if net is not None else (rounds[last].gap_before if last < len(rounds) else rounds[-1].gap_after)
     _, qb_all, qdb_all = gap(ds, sim, base, sc)
@@ -167,7 +184,7 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
                      [ds.logs[i].name for i in te_idx], where(ds, qb_all, qdb_all, sc),
                      where(ds, qa_all, qda_all, sc), gb, ga,
                      sims={"ds": ds, "before": (qb_all, qdb_all), "after": (qa_all, qda_all), "test": te_idx},
-                     sparse=sparse, learned=net, learned_info=info, folds=folds)
+                     sparse=sparse, learned=net, learned_info=info, folds=folds, phases=phases)
 
 
 def augmented_config(cfg: SysidRun, d: Diagnosis, actuator_model: str | Path | None = None) -> dict:
@@ -206,6 +223,7 @@ def report(d: Diagnosis) -> dict:
         "train_logs": d.train,
         "heldout_logs": d.test,
         "folds": d.folds,
+        "phases": d.phases,
     }
 
 

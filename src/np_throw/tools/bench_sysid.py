@@ -57,7 +57,7 @@ def _cpu_seconds(pid: int) -> float | None:
 
 def run_once(measured: str, overrides: list[str], src: str | None) -> tuple[float, float, list[float], dict]:
     """One ``diagnose`` in a fresh process: wall s, CPU s, cores used per second (Linux only) and
-    its report.json (less its own timing)."""
+    its report.json (less ``seconds``; ``main`` prints its ``phases`` and compares the rest)."""
     env = dict(os.environ)
     if src:
         env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
@@ -138,9 +138,13 @@ def main(argv: list[str] | None = None) -> None:
             wall, cpu, cores, rep = run_once(args.measured, args.overrides, src)
             after = calibrate()
             walls[label].append(wall)
+            phases = rep.pop("phases", {})
             reports.append((f"run {k + 1} {label}", rep))
             print(f"run {k + 1} {label:<12} wall {wall:6.1f} s  cpu {cpu:6.1f} s ({cpu / wall:.2f} cores)  "
                   f"calibration {before:.3f} / {after:.3f} us per physics step", flush=True)
+            if phases:
+                print("  phases (s from the start): " + "; ".join(f"{n} {'-'.join(f'{t:.0f}' for t in span)}"
+                                                               for n, span in phases.items()), flush=True)
             if args.cores:
                 print("  cores used per second: " + " ".join(f"{c:.1f}" for c in cores), flush=True)
     for label, w in walls.items():
