@@ -146,7 +146,8 @@ def main(argv: list[str] | None = None) -> None:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--measured", type=Path, required=True, help="a directory of clean logs (or one log)")
     p.add_argument("--out", type=Path, required=True)
-    p.add_argument("defects", nargs="+", help=f"NAME=i[,j...], NAME one of {', '.join(DEFECTS)}")
+    p.add_argument("defects", nargs="*", help=f"NAME=i[,j...], NAME one of {', '.join(DEFECTS)} (none: clean copies "
+                   "through the same writer, the control of a comparison)")
     args = p.parse_args(argv)
     try:
         done = inject(args.measured, args.out, args.defects)
