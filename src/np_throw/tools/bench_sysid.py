@@ -87,7 +87,7 @@ def run_once(measured: str, overrides: list[str], src: str | None) -> tuple[floa
         if proc.returncode != 0:
             last = err.strip().splitlines()[-1] if err.strip() else "no output"
             fail(f"diagnose failed (exit {proc.returncode}: {' '.join(cmd)}): {last}")
-        rep = json.loads(Path(out, "report.json").read_text())
+        rep = json.loads(Path(out, "report.json").read_text().replace(out, "OUT"))  # its files' paths too
     rep.pop("seconds", None)
     return wall, (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime), cores, rep
 
