@@ -162,3 +162,17 @@ def test_a_log_that_stops_at_its_start_is_refused_with_nothing_left() -> None:
     clean, rep = inspect_log(defects.stop(log, t=0.0), CFG)
     assert clean is None and rep.action == "refused" and "s left" in rep.why
     assert rep.found[0]["what"] == "stop"
+
+
+def test_the_defects_tool_without_a_defect_writes_the_control(tmp_path: Path) -> None:
+    """No defect named: every log copied through the same writer (the control of a comparison),
+    the same samples, nothing reported by the quality check, nothing in defects.json."""
+    defects.main(["--measured", str(REAL), "--out", str(tmp_path / "clean")])
+    files = sorted((tmp_path / "clean").glob("*.csv"))
+    assert [f.name for f in files] == [f.name for f in sorted(REAL.glob("*.csv"))]
+    assert json.loads((tmp_path / "clean" / "defects.json").read_text()) == []
+    copy, orig = read_log(files[3], strict=False), real(3)
+    np.testing.assert_allclose(copy.q_meas, orig.q_meas, atol=1e-6)
+    np.testing.assert_allclose(copy.time, orig.time, atol=1e-6)
+    _, reports = check_logs([read_log(f, strict=False) for f in files], CFG)
+    assert not any(r.affected for r in reports)
