@@ -165,7 +165,7 @@ def test_plan_checks_its_outputs_before_it_simulates(tmp_path: Path, monkeypatch
     monkeypatch.setattr(plan_cli, "plan_throw", never)
     monkeypatch.chdir(tmp_path)
     (tmp_path / "file.png").write_text("a file")
-    checkpoint = ROOT / "checkpoints" / "cpu_seed0.pt"
+    checkpoint = ROOT / "checkpoints" / "cpu_seed2.pt"
     before = hashes(tmp_path)
     code = plan_cli.main(["--checkpoint", str(checkpoint), "--target", "2.0", "0.15", "--object", "wood_block",
                           "--candidates", "2", flag, name])

@@ -143,11 +143,11 @@ def test_a_tiny_training_run_on_warp(tmp_path: Path) -> None:
 
 
 def test_the_shipped_policy_scores_within_a_point_on_warp(tmp_path: Path) -> None:
-    """``evaluate`` of checkpoints/cpu_seed0.pt on 256 configurations (seed 0, 1 kHz) with each
+    """``evaluate`` of checkpoints/cpu_seed2.pt on 256 configurations (seed 0, 1 kHz) with each
     backend: the success rates within 1 point, the mean errors within 1 cm."""
     out = {}
     for backend in ("batch", "warp"):
-        res = subprocess.run([sys.executable, "-m", "np_throw.evaluate", "--checkpoint", "checkpoints/cpu_seed0.pt",
+        res = subprocess.run([sys.executable, "-m", "np_throw.evaluate", "--checkpoint", "checkpoints/cpu_seed2.pt",
                               "--num-configs", "256", "--seed", "0", "--out", str(tmp_path / backend),
                               f"env.sim.backend={backend}"], cwd=ROOT, capture_output=True, text=True, timeout=900)
         assert res.returncode == 0, res.stderr[-2000:]

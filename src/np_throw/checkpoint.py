@@ -11,7 +11,7 @@ from typing import Any
 import torch
 
 REQUIRED_KEYS = ("actor", "config")
-SHIPPED_POLICY = "checkpoints/cpu_seed0.pt"  # the repository's trained policy, from its root (checkpoints/README.md)
+SHIPPED_POLICY = "checkpoints/cpu_seed2.pt"  # the repository's trained policy, from its root (checkpoints/README.md)
 # (section path, field) -> the value every run written before the field existed had
 LEGACY_VALUES = {
     (("env", "robot"), "wrist"): "flipped",

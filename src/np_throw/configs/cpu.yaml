@@ -1,4 +1,5 @@
-# The 2-core CPU recipe: two hours of training on a laptop-class CPU. Results: docs/results.md.
+# The 2-core CPU recipe: up to two hours of training on a laptop-class CPU (98-99 % after one).
+# Results: docs/results.md.
 # What it changes from the paper's settings (the defaults), and why:
 env:
   sim:
@@ -22,6 +23,7 @@ train:
   num_envs: 1024           # what two cores step at a useful rate
   total_frames: 37486592   # 572 iterations of 1024 x 64 frames
   max_wall_time_s: 7200    # or two hours of training, whichever comes first
+  lr_schedule: fixed       # Adam at train.lr throughout (the default's KL-adaptive rule ends at 1-2e-4, lower)
   eval_every: 40           # deterministic evaluation on 1024 fixed configurations; best.pt is the best
   eval_timestep: 0.001     # at the evaluation's 1 kHz
   init_log_std: -1.0       # initial policy std 0.37 (the paper's 1.0 buries the throw in noise)

@@ -1,8 +1,8 @@
 """Make a trained checkpoint a shipped policy: ``python -m np_throw.tools.ship_checkpoint``.
 
-    python -m np_throw.tools.ship_checkpoint --checkpoint runs/cpu2_s0/best.pt \\
-        --eval runs/cpu2_s0/eval4096_seed0 runs/cpu2_s0/eval4096_seed1 runs/cpu2_s0/eval4096_seed2 \\
-        --out checkpoints/cpu_seed0
+    python -m np_throw.tools.ship_checkpoint --checkpoint runs/recipe_fixed/s2/best.pt \\
+        --eval runs/recipe_fixed/s2/eval_0 runs/recipe_fixed/s2/eval_1 runs/recipe_fixed/s2/eval_2 \\
+        --out checkpoints/cpu_seed2
 
 Writes ``<out>.pt`` (the networks, the observation statistics and the run's config, without the
 optimizer state and the random streams: it evaluates and plans, and ``--resume`` continues it with

@@ -1,6 +1,6 @@
 """One deterministic throw of a checkpoint, step by step: ``python -m np_throw.tools.trace_throw``.
 
-    python -m np_throw.tools.trace_throw --checkpoint checkpoints/cpu_seed0.pt --target 3.0 0.25
+    python -m np_throw.tools.trace_throw --checkpoint checkpoints/cpu_seed2.pt --target 3.0 0.25
 
 Prints, per 20 Hz policy step, the action, the commanded joint velocities, the tray pitch,
 the tray's and the object's world velocity (x, z and speed), their positions, whether the

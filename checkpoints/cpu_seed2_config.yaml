@@ -21,6 +21,10 @@ env:
     - 0.001
     contact_gap: 0.003
     device: cpu
+    backend: batch
+    warp_nconmax: 16
+    warp_njmax: 96
+    warp_graph: true
   robot:
     active_joints:
     - shoulder_lift
@@ -73,6 +77,7 @@ env:
     - -0.7853981633974483
     wrist: paper
     effects: []
+    actuator_model: null
   tray:
     size:
     - 0.21
@@ -165,7 +170,7 @@ train:
   num_envs: 1024
   horizon: 64
   total_frames: 37486592
-  max_wall_time_s: 7200.0
+  max_wall_time_s: 3600.0
   actor_hidden:
   - 256
   - 256
@@ -179,7 +184,8 @@ train:
   bounds_coef: 0.001
   bounds_soft: 1.1
   lr: 0.001
-  lr_schedule: adaptive
+  lr_schedule: fixed
+  lr_end: 0.0001
   kl_target: 0.008
   rescore_actions: false
   lr_min: 1.0e-06
@@ -197,11 +203,11 @@ train:
   lmbda: 0.95
   max_grad_norm: 1.0
   normalize_advantage: true
-  seed: 0
+  seed: 2
   device: cpu
   matmul_dtype: auto
   checkpoint_every: 1
-  snapshot_every: 25
+  snapshot_every: 0
   eval_every: 40
   eval_configs: 1024
   eval_seed: 1000000
@@ -230,3 +236,4 @@ train:
     coef: 1.0
     decay_frames: 5000000
     batch: 4096
+  init_from: null
