@@ -11,6 +11,7 @@ import pytest
 from test_deploy import swing
 
 import np_throw.deploy.__main__ as deploy_cli
+from np_throw.checkpoint import SHIPPED_POLICY
 from np_throw.ur5e import SUMMARY_FILE, TRAJECTORY_COLUMNS, file_sha256, write_trajectory
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -165,7 +166,7 @@ def test_plan_checks_its_outputs_before_it_simulates(tmp_path: Path, monkeypatch
     monkeypatch.setattr(plan_cli, "plan_throw", never)
     monkeypatch.chdir(tmp_path)
     (tmp_path / "file.png").write_text("a file")
-    checkpoint = ROOT / "checkpoints" / "cpu_seed2.pt"
+    checkpoint = ROOT / SHIPPED_POLICY
     before = hashes(tmp_path)
     code = plan_cli.main(["--checkpoint", str(checkpoint), "--target", "2.0", "0.15", "--object", "wood_block",
                           "--candidates", "2", flag, name])

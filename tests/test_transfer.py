@@ -54,7 +54,7 @@ def test_a_plans_streams_replayed_open_loop_land_where_the_plan_predicted(nomina
     # a contact at the release and the landing moves 1-2 cm (rounding the stream itself to float32
     # moves 3 of these 8 by 0.6-2 cm). A replay that is off (a late command, another interpolation)
     # moves every throw; one that is right lands the unflipped ones within a millimetre.
-    assert len(throws) >= 4 and (diff < 1e-3).sum() >= max(2, len(throws) // 4) and diff.max() < 0.025, diff
+    assert len(throws) >= 4 and (diff < 1e-3).sum() >= max(2, len(throws) // 4) and diff.max() < 0.02, diff
 
 
 def test_viscous_friction_of_known_size_moves_the_nominal_throw(tmp_path: Path, nominal_plan) -> None:

@@ -20,6 +20,7 @@ pytest.importorskip("mujoco_warp")
 
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
+from np_throw.checkpoint import SHIPPED_POLICY  # noqa: E402
 from np_throw.envs import make_env  # noqa: E402
 from np_throw.envs.config import EnvConfig, load_env_config  # noqa: E402
 from np_throw.envs.physics import BatchSim  # noqa: E402
@@ -143,11 +144,11 @@ def test_a_tiny_training_run_on_warp(tmp_path: Path) -> None:
 
 
 def test_the_shipped_policy_scores_within_a_point_on_warp(tmp_path: Path) -> None:
-    """``evaluate`` of checkpoints/cpu_seed2.pt on 256 configurations (seed 0, 1 kHz) with each
+    """``evaluate`` of the shipped policy (``SHIPPED_POLICY``) on 256 configurations (seed 0, 1 kHz) with each
     backend: the success rates within 1 point, the mean errors within 1 cm."""
     out = {}
     for backend in ("batch", "warp"):
-        res = subprocess.run([sys.executable, "-m", "np_throw.evaluate", "--checkpoint", "checkpoints/cpu_seed2.pt",
+        res = subprocess.run([sys.executable, "-m", "np_throw.evaluate", "--checkpoint", SHIPPED_POLICY,
                               "--num-configs", "256", "--seed", "0", "--out", str(tmp_path / backend),
                               f"env.sim.backend={backend}"], cwd=ROOT, capture_output=True, text=True, timeout=900)
         assert res.returncode == 0, res.stderr[-2000:]
