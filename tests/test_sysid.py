@@ -167,14 +167,26 @@ def test_no_effect_is_named_without_one(setup) -> None:
     assert not rep["learned_actuator"].get("accepted", False)  # nothing left for a network to learn
 
 
-def test_two_stacked_effects_are_found_in_two_rounds(setup) -> None:
+def test_two_stacked_effects_are_found_in_two_rounds(setup, monkeypatch) -> None:
+    from np_throw.sysid import folds
+
     cfg, sim, streams = setup
+    refitted: list[list[str]] = []  # the models the fold check refits
+    refit = folds.refit
+    monkeypatch.setattr(folds, "refit", lambda tr, s, base, found, *rest: refitted.append([e.name for e, _ in found])
+                        or refit(tr, s, base, found, *rest))
     delay, visc = hidden("delay", 7), hidden("viscous_friction", 8)
     injected = [(get_effect("delay")(), delay[None]), (get_effect("viscous_friction")(), visc[None])]
     rep = report(diagnose(simulate_logs(streams, sim, cfg.sysid.synthetic, injected), cfg, progress=False))
     names = [e["effect"] for e in rep["effects"]]
     assert sorted(names) == ["delay", "viscous_friction"], names
     assert [r["effect"] for r in rep["folds"]["rounds"]] == names and rep["folds"]["settled"]
+    # each fold refits the models as the rounds named them: the first effect alone, then both (the first
+    # round's effect is judged as it was named, not with parameters traded against the second's); the
+    # other refits are the contenders', one effect each
+    k = rep["folds"]["folds"]
+    assert refitted.count(names[:1]) == k and refitted.count(names) == k
+    assert all(len(m) == 1 and m[0] not in names for m in refitted if m not in (names[:1], names))
     assert len(rep["rounds"]) >= 2 and rep["rounds"][0]["winner"] in names
     got = {e["effect"]: e["params"] for e in rep["effects"]}
     assert got["delay"]["delay"] == pytest.approx(delay[0], rel=0.1)
@@ -660,8 +672,15 @@ def test_the_fold_check_gives_the_same_report_in_one_thread_as_in_two(setup) -> 
     logs = simulate_logs(streams, sim, cfg.sysid.synthetic, [(eff, hidden("delay", 7)[None])])
     d = diagnose(logs, cfg, progress=False)
     assert d.folds is not None and d.folds["settled"]
-    one = fold_check(d.sims["ds"], lambda: ArmSim(cfg.env), d.base, d.rounds, d.found, replace(cfg.sysid, workers=1))
+    memo: dict = {}
+    one = fold_check(d.sims["ds"], lambda: ArmSim(cfg.env), d.base, d.rounds, d.found, replace(cfg.sysid, workers=1),
+                     memo)
     assert one == d.folds
+    # a second call with the same memo (diagnose's redo after a last round that names an effect) refits
+    # nothing it has already fitted, and reports the same
+    kept = dict(memo)
+    assert memo and fold_check(d.sims["ds"], lambda: ArmSim(cfg.env), d.base, d.rounds, d.found, cfg.sysid, memo) == one
+    assert memo.keys() == kept.keys() and all(memo[k] is kept[k] for k in kept)
     # sysid.fold_learned: the learned actuator model trained and scored on each fold as well
     quick = replace(cfg.sysid, fold_learned=True, learned=replace(cfg.sysid.learned, iterations=20))
     full = fold_check(d.sims["ds"], lambda: ArmSim(cfg.env), d.base, d.rounds, d.found, quick)
@@ -669,6 +688,36 @@ def test_the_fold_check_gives_the_same_report_in_one_thread_as_in_two(setup) -> 
     assert len(full["with_learned"]["pos_gap_reduction_per_fold"]) == full["folds"]
     assert all(np.isfinite(f["gap_learned"]["pos_rms_rad"]) for f in full["per_fold"])
     assert any("learned actuator model trained per fold" in line for line in fold_lines(full))
+
+
+def test_a_fold_refit_from_the_shared_linearization_lands_where_its_own_fit_does(setup) -> None:
+    """The folds share one Jacobian of a model over every log (``folds.linearize``): its rows of a
+    subset of logs are that subset's residual and Jacobian, and the chord refit from them reaches
+    the fit that takes its own Jacobian every iteration."""
+    from dataclasses import replace
+
+    from np_throw.sysid.dataset import Dataset
+    from np_throw.sysid.folds import linearize, refit
+
+    cfg, sim, streams = setup
+    eff = get_effect("viscous_friction")()
+    visc = hidden("viscous_friction", 3)
+    ds = Dataset.of(simulate_logs(streams, sim, cfg.sysid.synthetic, [(eff, visc[None])]), sim.dt)
+    loose = replace(cfg.sysid, fold_max_iter=25)
+    start = refit(ds, sim, [], [(eff, 1.2 * visc)], loose)  # as named: fitted on every log
+    idx = [0, 2, 3, 5]  # a fold's training logs, which move it
+    train = ds.subset(idx)
+    r0, jac = linearize(ds, sim, [], start, cfg.sysid)
+    keep = ds.residual_rows(idx)
+    assert keep.sum() == r0.size - ds.subset([1, 4]).mask.sum() * 6
+    np.testing.assert_allclose(r0[keep], linearize(train, sim, [], start, cfg.sysid)[0], rtol=0, atol=1e-9)
+    chord = refit(train, sim, [], start, loose, (r0[keep], jac[keep]))
+    own = refit(train, sim, [], start, loose)
+    test = ds.subset([1, 4])
+    g_null, g_chord, g_own = (gap(test, sim, m, cfg.sysid)[0].combined for m in ([], chord, own))
+    assert g_chord < 0.5 * g_null and g_chord == pytest.approx(g_own, rel=0.01), (g_null, g_chord, g_own)
+    assert not np.allclose(chord[0][1], start[0][1], rtol=1e-3)  # the fold's logs moved it ...
+    np.testing.assert_allclose(chord[0][1], own[0][1], rtol=0.01)  # ... to where its own fit goes
 
 
 def test_folds_split_by_trajectory() -> None:

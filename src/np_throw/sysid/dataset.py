@@ -153,6 +153,12 @@ class Dataset:
         m = self.mask[..., None]
         return (q - self.q_meas) * m, (qd - self.qd_meas) * m
 
+    def residual_rows(self, idx: list[int]) -> np.ndarray:
+        """Which rows of ``residual_vector`` belong to the logs ``idx`` (bool [m]): with them, the
+        residual of ``subset(idx)`` (in the same order)."""
+        keep = np.isin(np.nonzero(self.mask)[0], idx)
+        return np.tile(np.repeat(keep, 3), 2)
+
     def residual_vector(self, q: np.ndarray, qd: np.ndarray, pos_scale: float, vel_scale: float) -> np.ndarray:
         """Normalized residuals of the valid samples, [m, num_sets] (the least-squares residual)."""
         eq, eqd = self.errors(q, qd)

@@ -147,9 +147,10 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
     # The fold check of the named effects (folds.py) starts there too, for the same reason.
     ahead: list = []
     stop = threading.Event()
+    memo: dict = {}  # the fold check's fits, which its redo after a last round that names an effect reuses
 
     def check(found: EffectList, rounds: list[Round]) -> dict | None:
-        return fold_check(ds, lambda: ArmSim(worker_env), base, rounds, found, sc) if sc.folds else None
+        return fold_check(ds, lambda: ArmSim(worker_env), base, rounds, found, sc, memo) if sc.folds else None
 
     with ThreadPoolExecutor(max_workers=2) as pool:
         def before_last(found: EffectList, done: list[Round]) -> None:
@@ -166,9 +167,10 @@ def diagnose(logs: list[RobotLog], cfg: SysidRun, progress: bool = True, plan: P
         if ahead and ahead[0] is found:
             qa_all, qda_all, sparse, net, g_net, info = ahead[1].result()
             folds = ahead[2].result()
-        else:
-            qa_all, qda_all, sparse, net, g_net, info = timed("what is left", finish, found, sim, progress)
+        else:  # both again on the final model, side by side
+            left = pool.submit(timed, "what is left", finish, found, sim, False)
             folds = timed("folds", check, found, rounds)
+            qa_all, qda_all, sparse, net, g_net, info = left.result()
     if "last round" in phases:
         phases["last round"].append(phases["rounds"][1])
     last = len(rounds)  # the rounds whose effects stand: up to the first the folds reject

@@ -247,26 +247,35 @@ def refit_frozen(resid: Residuals, fit: Fit, cfg: SysidConfig) -> dict | None:
             "rss_ratio": float(r @ r) / max(fit.rss, 1e-300)}
 
 
+def fd_steps(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The finite-difference step of each parameter at x: 1e-3 of its range, inward at the upper bound."""
+    h = 1e-3 * (hi - lo)
+    return np.where(x + h <= hi, h, -h)
+
+
 def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, lo: np.ndarray,
                         hi: np.ndarray, max_iter: int, rel_tol: float = 1e-5,
                         dampings: tuple[float, ...] = (1e-4, 1e-2, 1.0),
-                        r0: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+                        r0: np.ndarray | None = None, jac0: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """Minimize ||fun(x)||^2 within [lo, hi]; ``fun`` maps columns [k, P] to residuals [m, P].
-    ``r0``: the residual at x0 when the caller has it (x0 within the bounds).
+    ``r0``: the residual at x0 when the caller has it (x0 within the bounds). ``jac0``: a
+    Jacobian at or near x0 (per unit of x), used in every iteration instead of finite
+    differences: a chord method, for refinements that start near the optimum (an iteration then
+    costs its trial steps only; it stops by the same rule).
 
-    Works in coordinates scaled to the bounds. Returns x, the residual at x and the
-    Jacobian there (per unit of x)."""
+    Works in coordinates scaled to the bounds. Returns x, the residual at x and the Jacobian
+    used last (per unit of x)."""
     span = hi - lo
     k = len(x0)
     x = np.clip(np.asarray(x0, dtype=np.float64), lo, hi)
     reuse = r0 is not None and np.array_equal(x, x0)
     r = np.asarray(r0, dtype=np.float64) if reuse else fun(x[:, None])[:, 0]
     cost = float(r @ r)
-    jac = np.zeros((r.size, k))
+    jac = np.zeros((r.size, k)) if jac0 is None else jac0
     for _ in range(max_iter):
-        h = 1e-3 * span
-        step = np.where(x + h <= hi, h, -h)
-        jac = (fun(x[:, None] + np.diag(step)) - r[:, None]) / step[None]
+        if jac0 is None:
+            step = fd_steps(x, lo, hi)
+            jac = (fun(x[:, None] + np.diag(step)) - r[:, None]) / step[None]
         js = jac * span[None]  # Jacobian in scaled coordinates
         g, hess = js.T @ r, js.T @ js
         scale = max(float(np.trace(hess)) / k, 1e-12)
