@@ -83,10 +83,10 @@ def linearize(ds: Dataset, sim: ArmSim, base: EffectList, model: EffectList,
 
 
 def refit(train: Dataset, sim: ArmSim, base: EffectList, found: EffectList, cfg: SysidConfig,
-          start: tuple[np.ndarray, np.ndarray] | None = None) -> EffectList:
+          start: tuple[np.ndarray | None, np.ndarray] | None = None) -> EffectList:
     """``found`` refitted jointly on ``train`` from its own parameters (no scan). ``start``: the
-    residual on ``train`` there and a Jacobian (``linearize``'s rows of these logs), with which the
-    refinement is a chord method (no Jacobian of its own)."""
+    residual on ``train`` there (None: simulated) and a Jacobian (``linearize``'s rows of these
+    logs), with which the refinement is a chord method (no Jacobian of its own)."""
     if not found:
         return []
     free, x0, lo, hi = _stacked(found)
@@ -139,8 +139,11 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
             local.sim = make_sim()
         return local.sim
 
+    def training(idx: list[int]) -> list[int]:  # the fold's training logs: all the others
+        return [i for i in range(len(ds)) if i not in idx]
+
     def fold_data(idx: list[int]) -> tuple[ArmSim, Dataset, Dataset]:
-        return fold_sim(), ds.subset([i for i in range(len(ds)) if i not in idx]), ds.subset(idx)
+        return fold_sim(), ds.subset(training(idx)), ds.subset(idx)
 
     def rival_gaps(r: int, idx: list[int], sim: ArmSim, train: Dataset, test: Dataset, held: EffectList,
                    keep: np.ndarray) -> dict[str, float]:
@@ -160,7 +163,7 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
         """The fold's refit, its gaps after each round and the later rounds' contenders (round 1's,
         which need no refit, are a task of their own so that the threads share the work evenly)."""
         sim, train, test = fold_data(idx)
-        keep = ds.residual_rows([i for i in range(len(ds)) if i not in idx])
+        keep = ds.residual_rows(training(idx))
         starts = [(r0[keep], jac[keep]) for r0, jac in (job.result() for job in lins)]
         fits = [kept(("refit", tuple(idx), _sig(base), _sig(m)), refit, train, sim, base, m, cfg, st)
                 for m, st in zip(models, starts, strict=True)]  # fits[r]: round r's model on the fold
@@ -178,7 +181,7 @@ def fold_check(ds: Dataset, make_sim: Callable[[], ArmSim], base: EffectList, ro
         return row, [g.combined for g in gaps]
 
     def first_rivals(idx: list[int]) -> dict[str, float]:
-        return rival_gaps(0, idx, *fold_data(idx), [], ds.residual_rows([i for i in range(len(ds)) if i not in idx]))
+        return rival_gaps(0, idx, *fold_data(idx), [], ds.residual_rows(training(idx)))
 
     def lin(fixed: EffectList, model: EffectList) -> tuple[np.ndarray, np.ndarray]:
         return kept(("linearize", _sig(base + fixed), _sig(model)), linearize, ds, fold_sim(), base + fixed, model, cfg)
