@@ -137,6 +137,12 @@ def _bounds(effect: Effect) -> tuple[np.ndarray, np.ndarray]:
 Residuals = Callable[[list[Effect], np.ndarray], np.ndarray]  # (free effects, columns [k, P]) -> [m, P]
 
 
+def stacked_bounds(free: list[Effect]) -> tuple[np.ndarray, np.ndarray]:
+    """The bounds of the effects ``free``, their parameters stacked in order."""
+    bounds = [_bounds(e) for e in free]
+    return np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
+
+
 def arm_residuals(ds: Dataset, sim: ArmSim, base: EffectList, cfg: SysidConfig) -> Residuals:
     """The residual function of the arm model ``base`` on ``ds``."""
     return lambda free, x: residuals(ds, sim, base, free, x, cfg)
@@ -174,8 +180,7 @@ def fit_effect(resid: Residuals, effect: Effect, cfg: SysidConfig, found: Effect
 
         def fun(z: np.ndarray) -> np.ndarray:
             return resid(every, held(z))
-    bounds = [_bounds(e) for e in free]
-    lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
+    lo, hi = stacked_bounds(free)
     x, r, jac = levenberg_marquardt(fun, x0, lo, hi, cfg.max_iter, r0=r0)  # the scan simulated x0
     rss, m, k = float(r @ r), r.size, effect.size(3)
     s2 = rss / max(m - x.size, 1) * _autocorr_inflation(r)
@@ -233,8 +238,7 @@ def refit_frozen(resid: Residuals, fit: Fit, cfg: SysidConfig) -> dict | None:
         return {"frozen": sorted(frozen), "params": {}, "rss_ratio": None}
     x_full = np.concatenate([np.asarray(p, dtype=float) for _, p in fit.found] + [fit.params])
     x_full = np.where(keep, x_full, np.concatenate([e.null(3) for e in free]))
-    bounds = [_bounds(e) for e in free]
-    lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
+    lo, hi = stacked_bounds(free)
 
     def fun(z: np.ndarray) -> np.ndarray:
         cols = np.repeat(x_full[:, None], z.shape[1], axis=1)
@@ -247,10 +251,19 @@ def refit_frozen(resid: Residuals, fit: Fit, cfg: SysidConfig) -> dict | None:
             "rss_ratio": float(r @ r) / max(fit.rss, 1e-300)}
 
 
-def fd_steps(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """The finite-difference step of each parameter at x: 1e-3 of its range, inward at the upper bound."""
+def fd_jacobian(fun: Callable[[np.ndarray], np.ndarray], x: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                r: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The residual ``fun`` at x and its forward-difference Jacobian (per unit of x; steps of 1e-3
+    of each parameter's range, inward at the upper bound). ``r``: the residual at x when the
+    caller has it (else simulated in the same call as the steps)."""
     h = 1e-3 * (hi - lo)
-    return np.where(x + h <= hi, h, -h)
+    step = np.where(x + h <= hi, h, -h)
+    if r is None:
+        cols = fun(np.concatenate([x[:, None], x[:, None] + np.diag(step)], axis=1))
+        r, moved = cols[:, 0], cols[:, 1:]
+    else:
+        moved = fun(x[:, None] + np.diag(step))
+    return r, (moved - r[:, None]) / step[None]
 
 
 def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, lo: np.ndarray,
@@ -274,8 +287,7 @@ def levenberg_marquardt(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,
     jac = np.zeros((r.size, k)) if jac0 is None else jac0
     for _ in range(max_iter):
         if jac0 is None:
-            step = fd_steps(x, lo, hi)
-            jac = (fun(x[:, None] + np.diag(step)) - r[:, None]) / step[None]
+            _, jac = fd_jacobian(fun, x, lo, hi, r)
         js = jac * span[None]  # Jacobian in scaled coordinates
         g, hess = js.T @ r, js.T @ js
         scale = max(float(np.trace(hess)) / k, 1e-12)

@@ -39,12 +39,12 @@ from np_throw.sysid.arm import ArmSim, EffectList
 from np_throw.sysid.config import SysidConfig
 from np_throw.sysid.dataset import Dataset
 from np_throw.sysid.fitting import (
-    _bounds,
     arm_residuals,
-    fd_steps,
+    fd_jacobian,
     gap,
     levenberg_marquardt,
     split_columns,
+    stacked_bounds,
 )
 from np_throw.sysid.learned import learn_actuator
 from np_throw.sysid.naming import NEAR_MISS, Round
@@ -65,8 +65,7 @@ def fold_indices(n: int, k: int, seed: int) -> list[list[int]]:
 def _stacked(model: EffectList) -> tuple[list, np.ndarray, np.ndarray, np.ndarray]:
     """The effects of ``model``, their parameters stacked (within the bounds) and the bounds."""
     free = [e for e, _ in model]
-    bounds = [_bounds(e) for e in free]
-    lo, hi = np.concatenate([b[0] for b in bounds]), np.concatenate([b[1] for b in bounds])
+    lo, hi = stacked_bounds(free)
     x0 = np.clip(np.concatenate([np.asarray(p, dtype=float) for _, p in model]), lo, hi)
     return free, x0, lo, hi
 
@@ -77,9 +76,8 @@ def linearize(ds: Dataset, sim: ArmSim, base: EffectList, model: EffectList,
     Jacobian: the rows of a fold's training logs (``Dataset.residual_rows``) start that fold's refit,
     so that the folds share one Jacobian instead of each taking its own every iteration."""
     free, x0, lo, hi = _stacked(model)
-    step = fd_steps(x0, lo, hi)
-    cols = arm_residuals(ds, sim, base, cfg)(free, np.concatenate([x0[:, None], x0[:, None] + np.diag(step)], axis=1))
-    return cols[:, 0], (cols[:, 1:] - cols[:, :1]) / step[None]
+    resid = arm_residuals(ds, sim, base, cfg)
+    return fd_jacobian(lambda z: resid(free, z), x0, lo, hi)
 
 
 def refit(train: Dataset, sim: ArmSim, base: EffectList, found: EffectList, cfg: SysidConfig,
